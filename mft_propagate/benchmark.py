@@ -14,6 +14,7 @@ import sys
 import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Sequence
 
 import av
 
@@ -33,6 +34,8 @@ class RunFigures:
     frames_per_second: float
     stages: dict[str, float]
     peak_rss_mib: float
+    quality: str = "standard"
+    scale: float = 1.0
 
 
 def write_generated_shot(path: Path, height: int, width: int, n_frames: int, seed: int = 7) -> Path:
@@ -48,9 +51,17 @@ def write_generated_shot(path: Path, height: int, width: int, n_frames: int, see
     return path
 
 
-def measure(source: Path, out_dir: Path, backend: str, overlap: bool, scale: float = 1.0, frames: str | None = None) -> RunFigures:
+def measure(
+    source: Path,
+    out_dir: Path,
+    backend: str,
+    overlap: bool,
+    scale: float = 1.0,
+    frames: str | None = None,
+    quality: str = "standard",
+) -> RunFigures:
     """Run the main job in a child process and collect its figures."""
-    command = [sys.executable, "-m", "mft_propagate.benchmark", str(source), str(out_dir), backend, str(int(overlap)), str(scale)]
+    command = [sys.executable, "-m", "mft_propagate.benchmark", str(source), str(out_dir), backend, str(int(overlap)), str(scale), quality]
     command += [frames] if frames else []
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
@@ -63,13 +74,14 @@ def _child(argv: list[str]) -> None:
     from .errors import UsageError as _UsageError
     from .pipeline import TrackConfig, run_track
 
-    source, out_dir, backend, overlap, scale = argv[:5]
-    frame_range = tuple(int(v) for v in argv[5].split("-")) if len(argv) > 5 else None
+    source, out_dir, backend, overlap, scale, quality = argv[:6]
+    frame_range = tuple(int(v) for v in argv[6].split("-")) if len(argv) > 6 else None
     config = TrackConfig(
         source=Path(source),
         reference=frame_range[0] if frame_range else 0,
         out_dir=Path(out_dir),
         backend=backend,
+        quality=quality,
         frames=frame_range,
         scale=float(scale),
         overlap=overlap == "1",
@@ -83,6 +95,8 @@ def _child(argv: list[str]) -> None:
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux reports KiB
     figures = RunFigures(
         backend=backend,
+        quality=quality,
+        scale=float(scale),
         overlap=config.overlap,
         frames=summary.frames_written,
         seconds=summary.elapsed,
@@ -95,11 +109,11 @@ def _child(argv: list[str]) -> None:
 
 def format_runs(runs: list[RunFigures]) -> str:
     """A table of runs: backend, overlap, frames/s, per-stage seconds, peak memory."""
-    lines = [f"{'backend':<16}{'overlap':<9}{'frames':>7}{'frames/s':>10}{'decode':>9}{'estimate':>10}{'chain':>8}{'write':>8}{'peak MiB':>10}"]
+    lines = [f"{'backend':<16}{'quality':<10}{'scale':>6} {'overlap':<9}{'frames':>7}{'frames/s':>10}{'decode':>9}{'estimate':>10}{'chain':>8}{'write':>8}{'peak MiB':>10}"]
     for r in runs:
         s = r.stages
         lines.append(
-            f"{r.backend:<16}{'on' if r.overlap else 'off':<9}{r.frames:>7}{r.frames_per_second:>10.2f}"
+            f"{r.backend:<16}{r.quality:<10}{r.scale:>6g} {'on' if r.overlap else 'off':<9}{r.frames:>7}{r.frames_per_second:>10.2f}"
             f"{s['decode']:>9.1f}{s['estimation']:>10.1f}{s['chaining']:>8.1f}{s['writing']:>8.1f}{r.peak_rss_mib:>10.0f}"
         )
     return "\n".join(lines)
@@ -112,12 +126,14 @@ def run_benchmark(
     lengths: list[int],
     memory_size: tuple[int, int],
     source: Path | None = None,
-    scale: float = 1.0,
+    scales: Sequence[float] = (1.0,),
     compare_overlap: bool = True,
     report=print,
+    qualities: Sequence[str] = ("standard",),
 ) -> dict:
-    """Speed per backend (overlap on, and off for comparison) and peak memory against shot
-    length for the first backend. size / memory_size: (height, width). Returns the figures."""
+    """Speed per backend, quality and scale (overlap on, and off for comparison), measured side
+    by side in one run, and peak memory against shot length for the first backend.
+    size / memory_size: (height, width). Returns the figures."""
     results: dict = {"speed": [], "memory": []}
     with tempfile.TemporaryDirectory(prefix="mft-bench-") as tmp:
         work = Path(tmp)
@@ -126,16 +142,24 @@ def run_benchmark(
             where = f"a generated {size[1]}x{size[0]} shot of {n_frames} frames"
         else:
             where = f"{source}"
-        report(f"end-to-end speed on {where} (scale {scale:g}), one fresh process per run:")
+        report(f"end-to-end speed on {where}, one fresh process per run:")
         runs = []
         for backend in backends:
-            for overlap in (True, False) if compare_overlap else (True,):
-                runs.append(measure(source, work / "out", backend, overlap, scale))
+            for quality in qualities:
+                for scale in scales:
+                    for overlap in (True, False) if compare_overlap else (True,):
+                        runs.append(measure(source, work / "out", backend, overlap, scale, quality=quality))
         report(format_runs(runs))
         if compare_overlap:
             for backend in backends:
                 on, off = (next(r for r in runs if r.backend == backend and r.overlap == o) for o in (True, False))
                 report(f"{backend}: overlap on / off = {on.frames_per_second / off.frames_per_second:.2f}x")
+        for backend in backends:
+            for quality in qualities:
+                full = next(r for r in runs if (r.backend, r.quality, r.scale, r.overlap) == (backend, quality, scales[0], True))
+                for scale in scales[1:]:
+                    other = next(r for r in runs if (r.backend, r.quality, r.scale, r.overlap) == (backend, quality, scale, True))
+                    report(f"{backend} {quality}: scale {scale:g} / {scales[0]:g} = {other.frames_per_second / full.frames_per_second:.2f}x frames/s")
         results["speed"] = [asdict(r) for r in runs]
         if lengths:
             h, w = memory_size

@@ -24,14 +24,14 @@ import torch
 import torch.nn.functional as F
 
 from .errors import UsageError
-from .estimators.registry import BACKENDS, EstimatorOptions, build_estimator, occlusion_threshold
+from .estimators.registry import EstimatorOptions
 from .frames import FrameSource, open_source
 from .frames.base import FrameCache as RecentFrames
 from .output.exr import frame_path, read_frame, write_frame
 from .output.frame import FlowFrame, FrameInfo
-from .tracking.ensemble import STRATEGIES as ENSEMBLE_STRATEGIES
-from .tracking.ensemble import Ensemble, EnsembleFlow
-from .tracking.mft import MFT, STRATEGIES, schedule
+from .tracking.build import TrackerSpec, build_tracker, members_of
+from .tracking.ensemble import EnsembleFlow
+from .tracking.mft import schedule
 from .types import Estimator, PairFlow
 
 
@@ -42,8 +42,9 @@ class TrackConfig:
     reference: the reference frame as a source frame number (video: decode order from
         start_number, default 0; sequences: the numbers in the file names).
     frames: (A, B) source frame numbers, inclusive; None = the whole shot.
-    scale: estimate at this fraction of the source resolution; the EXRs still describe the
-        source resolution (flows scaled accordingly).
+    quality: 'draft' | 'standard' | 'best', the backends' presets (tracking.build).
+    scale: estimate at this fraction of the source resolution (and of a backend's working
+        resolution cap); the EXRs still describe the source resolution (flows scaled accordingly).
     occlusion_threshold: None = the backend's published threshold.
     strategy: 'mft' (MFT's logarithmic deltas), 'direct' (reference -> each frame) or
         'chain' (consecutive flows), all through the same tracker.
@@ -59,6 +60,7 @@ class TrackConfig:
     reference: int
     out_dir: Path
     backend: str = "classical"
+    quality: str = "standard"
     frames: tuple[int, int] | None = None
     start_number: int | None = None
     scale: float = 1.0
@@ -74,6 +76,22 @@ class TrackConfig:
     ensemble_strategy: str = "selective"
     backend_options: dict = field(default_factory=dict)
     resume: bool = False
+
+
+    def tracker_spec(self) -> TrackerSpec:
+        """The tracker this run uses."""
+        options = EstimatorOptions(
+            device=self.device, precision=self.precision, weights_dir=self.weights_dir, scale=self.scale, extra=dict(self.backend_options)
+        )
+        return TrackerSpec(
+            backend=self.backend,
+            quality=self.quality,
+            strategy=self.strategy,
+            occlusion_threshold=self.occlusion_threshold,
+            ensemble=self.ensemble,
+            ensemble_strategy=self.ensemble_strategy,
+            options=options,
+        )
 
 
 # Builds one backend's estimator for a shot: (backend name, options, the shot being tracked).
@@ -290,67 +308,6 @@ def _frame_index(source: FrameSource, frame_number: int, what: str) -> int:
     return numbers.index(frame_number)
 
 
-def estimator_options(config: TrackConfig, backend: str) -> EstimatorOptions:
-    """The options `backend` is built with in this run. A backend option 'KEY' applies to every
-    backend of the run, 'BACKEND.KEY' only to that backend (for an ensemble's two members)."""
-    extra = {}
-    for key, value in config.backend_options.items():
-        name, dot, setting = key.rpartition(".")
-        if not dot:
-            extra[key] = value
-        elif name == backend:
-            extra[setting] = value
-    return EstimatorOptions(device=config.device, precision=config.precision, weights_dir=config.weights_dir, extra=extra)
-
-
-def _member(
-    config: TrackConfig, backend: str, threshold: float | None, make_estimator: Callable[[str, EstimatorOptions], Estimator]
-) -> MFT:
-    estimator = make_estimator(backend, estimator_options(config, backend))
-    threshold = occlusion_threshold(backend) if threshold is None else threshold
-    if not 0.0 <= threshold <= 1.0:
-        raise UsageError(f"--occlusion-threshold {threshold} is not a probability; use a value in [0, 1].")
-    return MFT(estimator, deltas=STRATEGIES[config.strategy], occlusion_threshold=threshold)
-
-
-def parse_ensemble(text: str) -> tuple[str, str]:
-    """'A+B' -> (A, B): A supplies the occlusion (and the position where B is unsure), B the position."""
-    names = [name.strip() for name in text.split("+")]
-    if len(names) != 2 or not all(names) or "ensemble" in names:
-        raise UsageError(f"--ensemble '{text}' must name two backends as A+B, e.g. raft+roma or classical+classical-wide.")
-    return names[0], names[1]
-
-
-def build_tracker(
-    config: TrackConfig, make_estimator: Callable[[str, EstimatorOptions], Estimator] = build_estimator
-) -> tuple[MFT | Ensemble, list[MFT]]:
-    """The tracker for the configured backend and the MFT trackers whose estimators it runs
-    (one, or two for an ensemble), each estimator made by make_estimator(backend, options).
-    UsageError for bad options or missing weights, raised before any frame is decoded."""
-    if config.strategy not in STRATEGIES:
-        raise UsageError(f"unknown strategy '{config.strategy}'; choose one of: {', '.join(STRATEGIES)}.")
-    if config.backend not in BACKENDS and config.backend != "ensemble":
-        raise UsageError(f"unknown backend '{config.backend}'; choose one of: {', '.join(sorted(BACKENDS))}, ensemble.")
-    if config.backend != "ensemble":
-        tracker = _member(config, config.backend, config.occlusion_threshold, make_estimator)
-        return tracker, [tracker]
-    if config.ensemble_strategy not in ENSEMBLE_STRATEGIES:
-        raise UsageError(
-            f"unknown ensemble strategy '{config.ensemble_strategy}'; choose one of: {', '.join(ENSEMBLE_STRATEGIES)}."
-        )
-    name_a, name_b = parse_ensemble(config.ensemble)
-    a = _member(config, name_a, config.occlusion_threshold, make_estimator)
-    b = _member(config, name_b, None, make_estimator)
-    return Ensemble(a, b, config.ensemble_strategy), [a, b]
-
-
-def backend_label(config: TrackConfig) -> str:
-    """The backend as the EXR header names it: 'raft', or 'ensemble(raft+roma,selective)'."""
-    if config.backend != "ensemble":
-        return config.backend
-    return f"ensemble({'+'.join(parse_ensemble(config.ensemble))},{config.ensemble_strategy})"
-
-
 def run_track(
     config: TrackConfig,
     progress: Callable[[int, int], None] | None = None,
@@ -366,10 +323,12 @@ def run_track(
     source = open_source(config.source, frames=config.frames, start_number=config.start_number)
     reference = _frame_index(source, config.reference, "--ref")
     _check_out_dir(config.out_dir, source.name, config.overwrite or config.resume)
+    spec = config.tracker_spec()
     if estimators is None:
-        tracker, members = build_tracker(config)
+        tracker = build_tracker(spec)
     else:
-        tracker, members = build_tracker(config, lambda name, options: estimators(name, options, source))
+        tracker = build_tracker(spec, lambda name, options: estimators(name, options, source))
+    members = members_of(tracker)
 
     start = time.perf_counter()
     frames = ScaledFrames(source, config.scale)
@@ -381,7 +340,7 @@ def run_track(
     info = FrameInfo(
         frame=int(source.frame_numbers[reference]),
         reference_frame=int(source.frame_numbers[reference]),
-        backend=backend_label(config),
+        backend=spec.label,
         source=str(config.source),
         occlusion_threshold=tracker.occlusion_threshold,
     )

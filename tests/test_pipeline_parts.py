@@ -83,10 +83,36 @@ def test_prefetcher_passes_estimator_errors_to_the_tracker():
 def test_backend_options_are_routed_to_ensemble_members():
     from pathlib import Path
 
-    from mft_propagate.pipeline import TrackConfig, estimator_options
+    from mft_propagate.pipeline import TrackConfig
 
     config = TrackConfig(
         source=Path("x.mp4"), reference=0, out_dir=Path("o"), backend_options={"iterations": 6, "classical-wide.theta_rho": 0.3}
     )
-    assert estimator_options(config, "raft").extra == {"iterations": 6}
-    assert estimator_options(config, "classical-wide").extra == {"iterations": 6, "theta_rho": 0.3}
+    spec = config.tracker_spec()
+    assert spec.member_options("raft").extra == {"iterations": 6}
+    assert spec.member_options("classical-wide").extra == {"iterations": 6, "theta_rho": 0.3}
+
+
+def test_quality_presets_come_first_and_user_settings_override_them():
+    from pathlib import Path
+
+    from mft_propagate.pipeline import TrackConfig
+
+    draft = TrackConfig(source=Path("x.mp4"), reference=0, out_dir=Path("o"), quality="draft").tracker_spec()
+    assert draft.member_options("classical").extra == {"finest_scale": 1}
+    assert draft.member_options("raft").extra == {"iterations": 6}
+    mine = TrackConfig(
+        source=Path("x.mp4"), reference=0, out_dir=Path("o"), quality="draft", backend_options={"classical.finest_scale": 2}
+    ).tracker_spec()
+    assert mine.member_options("classical").extra == {"finest_scale": 2}
+
+
+def test_a_setting_for_a_backend_that_does_not_exist_is_refused():
+    from pathlib import Path
+
+    from mft_propagate.errors import UsageError
+    from mft_propagate.pipeline import TrackConfig
+
+    config = TrackConfig(source=Path("x.mp4"), reference=0, out_dir=Path("o"), backend_options={"clasical.finest_scale": 0})
+    with pytest.raises(UsageError, match="clasical"):
+        config.tracker_spec().member_options("classical")

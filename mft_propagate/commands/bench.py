@@ -20,6 +20,26 @@ def _int_list(text: str, what: str) -> list[int]:
     return values
 
 
+def _scales(text: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise UsageError(f"--scale '{text}' is not a comma-separated list of numbers.") from None
+    if not values or any(not 0 < v <= 1 for v in values):
+        raise UsageError(f"--scale '{text}': every scale must be in (0, 1].")
+    return values
+
+
+def _qualities(text: str) -> list[str]:
+    from ..tracking.build import QUALITIES
+
+    values = [v.strip() for v in text.split(",") if v.strip()]
+    unknown = [v for v in values if v not in QUALITIES]
+    if not values or unknown:
+        raise UsageError(f"--qualities '{text}': choose from {', '.join(QUALITIES)}.")
+    return values
+
+
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "bench",
@@ -30,7 +50,8 @@ def register(subparsers) -> None:
     parser.add_argument("--size", default="1280x720", help="WIDTHxHEIGHT of the generated shot (default 1280x720)")
     parser.add_argument("--frames", type=int, default=30, help="length of the generated shot (default 30)")
     parser.add_argument("--source", type=Path, help="benchmark on this clip instead of a generated shot")
-    parser.add_argument("--scale", type=float, default=1.0, help="estimation scale, as for the main job")
+    parser.add_argument("--scale", default="1", help="estimation scale(s), as for the main job; a comma-separated list is measured side by side (e.g. 1,0.5)")
+    parser.add_argument("--qualities", default="standard", help="comma-separated quality presets to measure side by side (default standard)")
     parser.add_argument("--lengths", default="100,400,1600", help="shot lengths for the memory figures ('' to skip)")
     parser.add_argument("--memory-size", default="320x180", help="WIDTHxHEIGHT of the memory-vs-length shots")
     parser.add_argument("--no-overlap-compare", dest="compare", action="store_false", help="skip the runs without overlap")
@@ -52,7 +73,8 @@ def run(args: argparse.Namespace) -> int:
         lengths=_int_list(args.lengths, "--lengths") if args.lengths else [],
         memory_size=parse_size(args.memory_size, "--memory-size"),
         source=args.source,
-        scale=args.scale,
+        scales=_scales(args.scale),
+        qualities=_qualities(args.qualities),
         compare_overlap=args.compare,
     )
     if args.json:

@@ -44,9 +44,15 @@ def add_tracking_options(parser: argparse.ArgumentParser, frames_help: str = "tr
     parser.add_argument("source", type=Path, help="a video file, an image sequence (shot.%%04d.exr, shot.####.png) or a folder of frames")
     parser.add_argument("--ref", type=int, default=0, metavar="N", help="reference frame number (video: 0-based); default 0")
     parser.add_argument("--backend", default="classical", help="classical (default, no weights), classical-wide, raft, roma, dkm, ensemble")
+    parser.add_argument(
+        "--quality",
+        default="standard",
+        choices=("draft", "standard", "best"),
+        help="the backend's preset of settings: draft (fastest), standard (default), best (slowest); see the README's table",
+    )
     parser.add_argument("--frames", metavar="A-B", help=frames_help)
     parser.add_argument("--start-number", type=int, metavar="N", help="frame number of a video's first frame (default 0)")
-    parser.add_argument("--scale", type=float, default=1.0, metavar="S", help="estimate at this fraction of the resolution (EXRs stay at source size)")
+    parser.add_argument("--scale", type=float, default=1.0, metavar="S", help="estimate at this fraction of the resolution the quality would use (EXRs stay at source size)")
     parser.add_argument("--device", default="auto", help="auto (GPU when there is one), cpu or cuda")
     parser.add_argument("--precision", default="fp32", choices=("fp32", "fp16", "bf16"), help="network precision on the GPU")
     parser.add_argument("--weights", type=Path, metavar="DIR", help="folder with the neural backends' checkpoint files")
@@ -96,6 +102,7 @@ def config_from_args(args: argparse.Namespace):
         reference=args.ref,
         out_dir=args.out,
         backend=args.backend,
+        quality=args.quality,
         frames=parse_frame_range(args.frames) if args.frames is not None else None,
         start_number=args.start_number,
         scale=args.scale,

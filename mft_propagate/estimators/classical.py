@@ -13,7 +13,7 @@ and resizes all three to the source grid.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import cv2
@@ -30,6 +30,7 @@ from .classical_common import (
     pixel_grid,
     resize_to,
     sample_at,
+    scaled_side,
     to_grey,
     to_pair_flow,
     working_size,
@@ -42,6 +43,15 @@ from .registry import EstimatorOptions
 # Along a chain MFT keeps the largest occlusion, so a lower threshold would compound the
 # logistic's tails over long chains.
 OCCLUSION_THRESHOLD = 0.5
+
+# The sigma ranks chains by their actual error (Spearman 0.63 on real-texture scenes), also
+# where every chain is occluded: MFT takes the most certain one there, not the direct flow.
+FALLBACK = "lowest-sigma"
+
+# --quality presets (settings by name; 'standard' is ClassicalConfig's defaults): draft runs
+# DIS one pyramid level coarser (a patch every 6 working pixels instead of 3, ~4x cheaper),
+# best estimates on a grid twice as large (1280 px: 720p at its own resolution).
+QUALITY = {"draft": {"finest_scale": 1}, "standard": {}, "best": {"max_side": 1280}}
 
 # Grey levels (0..255) of sensor and compression noise: the contrast below which a mismatch
 # says nothing.
@@ -62,10 +72,13 @@ class ClassicalConfig:
         flow (a cheaper backward flow doubles the tracking error on real footage: its errors
         reach MFT through occlusion and sigma).
     max_side: longest side of the internal grid the flows are computed on (frames larger
-        than this are area-averaged down, results resized back).
+        than this are area-averaged down, results resized back); --scale lowers it.
     variational_iterations: DIS variational refinement iterations (-1: the preset's own).
     patch_stride: DIS patch stride, internal pixels (-1: the preset's own).
     descent_iterations: DIS gradient descent iterations per patch (-1: the preset's own).
+    finest_scale: DIS's finest pyramid level, 0 = the working grid itself (-1: the preset's
+        own, 1 for medium: patches on a grid of half the working resolution). Level 0 is what
+        gives sub-pixel precision on real texture.
     fb_tolerance: forward-backward error (pixels) accepted at zero motion ...
     fb_relative: ... plus this fraction of the flow length.
     sharpness: slope of the occlusion logistic: occlusion = 1 / (1 + exp(-sharpness * (evidence - 1))),
@@ -83,10 +96,11 @@ class ClassicalConfig:
     variational_iterations: int = -1
     patch_stride: int = -1
     descent_iterations: int = -1
-    fb_tolerance: float = 1.5
+    finest_scale: int = 0
+    fb_tolerance: float = 1.0
     fb_relative: float = 0.05
     sharpness: float = 6.0
-    photometric_tolerance: float = 1.0
+    photometric_tolerance: float = 0.6
     sigma_floor: float = 0.5
     sigma_fb: float = 1.0
     sigma_photometric: float = 0.5
@@ -97,6 +111,8 @@ class ClassicalConfig:
             raise UsageError(f"classical preset '{self.preset}' is unknown; use one of: {', '.join(PRESETS)}.")
         if self.max_side < 16:
             raise UsageError(f"classical max_side {self.max_side} is too small; use 16 or more.")
+        if not -1 <= self.finest_scale <= 4:
+            raise UsageError(f"classical finest_scale {self.finest_scale} must be -1 (the preset's) or 0..4.")
         if not (self.patch_stride == -1 or 1 <= self.patch_stride < 8):  # DIS patches are 8 px wide
             raise UsageError(f"classical patch_stride {self.patch_stride} must be -1 (the preset's) or 1..7.")
         if self.fb_tolerance <= 0 or self.photometric_tolerance <= 0 or self.window < 1:
@@ -130,6 +146,7 @@ class ClassicalEstimator:
             self.config.variational_iterations,
             self.config.patch_stride,
             self.config.descent_iterations,
+            self.config.finest_scale,
         )
         self._frames: FrameCache[_Frame] = FrameCache(self._prepare)
         self._grids: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
@@ -199,8 +216,10 @@ class ClassicalEstimator:
 
 
 def build(options: EstimatorOptions) -> ClassicalEstimator:
-    """The classical estimator for the given options (extra: any ClassicalConfig field by name)."""
-    return ClassicalEstimator(config_from_extra(ClassicalConfig, options.extra, "classical"), options.device)
+    """The classical estimator for the given options (extra: any ClassicalConfig field by name;
+    options.scale lowers max_side)."""
+    config = config_from_extra(ClassicalConfig, options.extra, "classical")
+    return ClassicalEstimator(replace(config, max_side=scaled_side(config.max_side, options.scale)), options.device)
 
 
 def _length(x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -31,8 +31,17 @@ class DenseFlow:
     Call with two (H, W) uint8 grey images; returns (H, W, 2) float32, pixels, x first.
     """
 
-    def __init__(self, preset: int, variational_iterations: int = -1, patch_stride: int = -1, descent_iterations: int = -1):
+    def __init__(
+        self,
+        preset: int,
+        variational_iterations: int = -1,
+        patch_stride: int = -1,
+        descent_iterations: int = -1,
+        finest_scale: int = -1,
+    ):
         self._dis = cv2.DISOpticalFlow_create(preset)
+        if finest_scale >= 0:
+            self._dis.setFinestScale(finest_scale)
         if variational_iterations >= 0:
             self._dis.setVariationalRefinementIterations(variational_iterations)
         if patch_stride > 0:
@@ -76,6 +85,11 @@ def working_size(height: int, width: int, max_side: int) -> tuple[int, int]:
     (never enlarged)."""
     scale = min(1.0, max_side / max(height, width))
     return max(1, round(height * scale)), max(1, round(width * scale))
+
+
+def scaled_side(max_side: int, scale: float) -> int:
+    """A working-grid cap lowered by --scale (never below 16 pixels)."""
+    return max(16, round(max_side * scale))
 
 
 def to_grey(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:

@@ -15,7 +15,7 @@ accurate where it is certain and to be ensembled with a flow backend for the occ
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import cv2
@@ -25,12 +25,15 @@ import torch
 from ..device import resolve_device
 from ..errors import UsageError
 from ..types import PairFlow
-from .classical_common import DenseFlow, FrameCache, config_from_extra, outside, pixel_grid, resize_to, sample_at, to_grey, to_pair_flow, working_size
+from .classical_common import DenseFlow, FrameCache, config_from_extra, outside, pixel_grid, resize_to, sample_at, scaled_side, to_grey, to_pair_flow, working_size
 from .classical_matches import Features, detect, match
 from .dense_matching.adapter import certainty_to_mft
 from .registry import EstimatorOptions
 
 OCCLUSION_THRESHOLD = 0.95
+
+# --quality presets (settings by name; 'standard' is WideConfig's defaults): the working grid.
+QUALITY = {"draft": {"max_side": 640}, "standard": {}, "best": {"max_side": 1920}}
 
 
 @dataclass
@@ -242,5 +245,6 @@ class WideEstimator:
 
 
 def build(options: EstimatorOptions) -> WideEstimator:
-    """The classical-wide estimator (extra: any WideConfig field by name)."""
-    return WideEstimator(config_from_extra(WideConfig, options.extra, "classical-wide"), options.device)
+    """The classical-wide estimator (extra: any WideConfig field by name; options.scale lowers max_side)."""
+    config = config_from_extra(WideConfig, options.extra, "classical-wide")
+    return WideEstimator(replace(config, max_side=scaled_side(config.max_side, options.scale)), options.device)

@@ -17,17 +17,23 @@ class EstimatorOptions:
 
     device: 'auto' | 'cpu' | 'cuda'; precision: 'fp32' | 'fp16' | 'bf16' (GPU only);
     weights_dir: the --weights folder (None: $MFT_PROPAGATE_WEIGHTS, then ~/.cache/mft_propagate);
+    scale: --scale, the fraction of its own working resolution a backend estimates at (backends
+        with a resolution cap, the classical ones, lower the cap by it; the frames they get are
+        already scaled by the pipeline);
     extra: backend-specific settings by name (e.g. {'theta_rho': 0.5, 'coarse_resolution': 560}).
     """
 
     device: str = "auto"
     precision: str = "fp32"
     weights_dir: Path | None = None
+    scale: float = 1.0
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-# name -> module; each module defines `build(options: EstimatorOptions) -> Estimator` and
-# `OCCLUSION_THRESHOLD: float` (the published threshold for MFT with that backend).
+# name -> module; each module defines `build(options: EstimatorOptions) -> Estimator`,
+# `OCCLUSION_THRESHOLD: float` (the published threshold for MFT with that backend) and
+# `QUALITY: dict` (quality name -> that preset's settings; 'standard' is the backend's defaults),
+# and may define `FALLBACK` (MFT's choice where every candidate is occluded; default 'first').
 BACKENDS: dict[str, str] = {
     "classical": "mft_propagate.estimators.classical",
     "classical-wide": "mft_propagate.estimators.classical_wide",
@@ -51,3 +57,17 @@ def build_estimator(name: str, options: EstimatorOptions | None = None) -> Estim
 def occlusion_threshold(name: str) -> float:
     """The published MFT occlusion threshold for a backend (RAFT 0.02, RoMa / DKM 0.95)."""
     return float(_module(name).OCCLUSION_THRESHOLD)
+
+
+def quality_settings(name: str, quality: str) -> dict[str, Any]:
+    """The settings of a backend's quality preset ('draft' | 'standard' | 'best'), by name."""
+    presets = _module(name).QUALITY
+    if quality not in presets:
+        raise UsageError(f"unknown quality '{quality}'; choose one of: {', '.join(presets)}.")
+    return dict(presets[quality])
+
+
+def tracker_fallback(name: str) -> str:
+    """MFT's rule for pixels whose candidates are all occluded with this backend (MFT.fallback):
+    'first' as published, unless the backend's sigma is calibrated to rank chains there."""
+    return str(getattr(_module(name), "FALLBACK", "first"))

@@ -51,6 +51,11 @@ class PointTrackVideo:
         """Tracker positions (..., 2) at the tracking size -> TAP-Vid raster at the metric size."""
         return ((tracker_points + 0.5) * self.metric_scale).astype(np.float32)
 
+    def to_tracking(self, metric_points: np.ndarray) -> np.ndarray:
+        """The inverse of `to_metric`: TAP-Vid raster at the metric size (..., 2) -> tracker
+        positions at the tracking size (pixel centres at integers)."""
+        return (metric_points / self.metric_scale - 0.5).astype(np.float32)
+
 
 def load_tapvid_davis(path: Path) -> dict[str, dict[str, np.ndarray]]:
     """Read and check `tapvid_davis.pkl`; raises UsageError naming what is wrong."""

@@ -5,6 +5,8 @@ A row is a named tracker factory: anything whose product has
 (MFT, or an ensemble of two MFTs) can be scored. Two kinds of video are supported:
 generated `Scene`s (every reference pixel is a query, exact ground truth) and
 `PointTrackVideo`s from TAP-Vid (sparse queries, sampled from the dense result).
+Every video is scored with the TAP-Vid metrics and with the native-pixel precision
+(`tapvid.native_precision`), in one dict per video.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ import torch.nn.functional as F
 from ..types import PairFlow
 from .davis import PointTrackVideo
 from .scenes import Scene, SceneConfig, generate_scene
-from .tapvid import average_metrics, compute_tapvid_metrics
+from .tapvid import average_metrics, compute_tapvid_metrics, native_precision
 
 if TYPE_CHECKING:
     from ..estimators.registry import EstimatorOptions
@@ -63,34 +65,45 @@ class RowResult:
         return average_metrics(self.per_video.values())
 
 
+def _shared_estimators(options: EstimatorOptions | None):
+    """An estimator maker that builds each backend once (missing weights stop the run before it
+    starts) and hands the same estimator to every row that uses that backend."""
+    from ..estimators.registry import build_estimator
+
+    built: dict[str, object] = {}
+
+    def make(name: str, member_options: EstimatorOptions):
+        if name not in built:
+            built[name] = build_estimator(name, member_options)
+        return built[name]
+
+    return make
+
+
 def mft_rows(
     backends: Sequence[str],
     strategies: Sequence[str],
     options: EstimatorOptions | None = None,
     occlusion_threshold: float | None = None,
+    quality: str = "standard",
 ) -> list[TrackerRow]:
-    """Rows of MFT trackers: every backend with every strategy of `tracking.mft.STRATEGIES`.
+    """Rows of MFT trackers: every backend with every strategy of `tracking.mft.STRATEGIES`,
+    each built by tracking.build from its quality preset.
 
-    Each backend's estimator is built here, once (so missing weights stop the run before it
-    starts), and shared by its strategies.
     occlusion_threshold: the cut-off for a predicted occlusion; None = the backend's published
     MFT threshold (also the tracker's selection threshold).
     Raises UsageError for unknown backends or strategies, or missing weights.
     """
-    from ..errors import UsageError
-    from ..estimators.registry import build_estimator
-    from ..estimators.registry import occlusion_threshold as backend_threshold
-    from ..tracking.mft import MFT, STRATEGIES
+    from ..estimators.registry import EstimatorOptions
+    from ..tracking.build import TrackerSpec, build_tracker
 
-    unknown = [s for s in strategies if s not in STRATEGIES]
-    if unknown:
-        raise UsageError(f"unknown strategy '{unknown[0]}'; choose from: {', '.join(STRATEGIES)}.")
+    make_estimator = _shared_estimators(options)
     rows = []
     for backend in backends:
-        threshold = backend_threshold(backend)
-        estimator = build_estimator(backend, options)
         for strategy in strategies:
-            make = lambda s=strategy, e=estimator, th=threshold: MFT(e, deltas=STRATEGIES[s], occlusion_threshold=th)
+            spec = TrackerSpec(backend=backend, quality=quality, strategy=strategy, options=options or EstimatorOptions())
+            threshold = build_tracker(spec, make_estimator).occlusion_threshold  # validates before any row runs
+            make = lambda spec=spec: build_tracker(spec, make_estimator)
             rows.append(TrackerRow(backend, strategy, make, threshold if occlusion_threshold is None else occlusion_threshold))
     return rows
 
@@ -100,6 +113,7 @@ def ensemble_rows(
     strategies: Sequence[str],
     options: EstimatorOptions | None = None,
     occlusion_threshold: float | None = None,
+    quality: str = "standard",
 ) -> list[TrackerRow]:
     """Rows of ensembles (the paper's Table 3): each 'A+B' with each ensemble strategy.
 
@@ -108,43 +122,33 @@ def ensemble_rows(
     threshold unless `occlusion_threshold` is given. Raises UsageError for a malformed pair,
     an unknown strategy or backend, or missing weights.
     """
-    from ..errors import UsageError
-    from ..estimators.registry import build_estimator
-    from ..estimators.registry import occlusion_threshold as backend_threshold
-    from ..pipeline import parse_ensemble
-    from ..tracking.ensemble import STRATEGIES as ENSEMBLE_STRATEGIES
-    from ..tracking.ensemble import Ensemble
-    from ..tracking.mft import MFT
+    from ..estimators.registry import EstimatorOptions
+    from ..tracking.build import TrackerSpec, build_tracker
 
-    unknown = [s for s in strategies if s not in ENSEMBLE_STRATEGIES]
-    if unknown:
-        raise UsageError(f"unknown ensemble strategy '{unknown[0]}'; choose from: {', '.join(ENSEMBLE_STRATEGIES)}.")
+    make_estimator = _shared_estimators(options)
     rows = []
     for pair in pairs:
-        names = parse_ensemble(pair)
-        members = [(build_estimator(name, options), backend_threshold(name)) for name in names]
-
-        def make(strategy: str, members=members) -> Ensemble:
-            a, b = (MFT(estimator, occlusion_threshold=threshold) for estimator, threshold in members)
-            return Ensemble(a, b, strategy)
-
         for strategy in strategies:
-            threshold = members[1][1] if strategy == "b" else members[0][1]
-            rows.append(
-                TrackerRow(
-                    "+".join(names),
-                    strategy,
-                    lambda s=strategy, m=make: m(s),
-                    threshold if occlusion_threshold is None else occlusion_threshold,
-                )
+            spec = TrackerSpec(
+                backend="ensemble", quality=quality, ensemble=pair, ensemble_strategy=strategy, options=options or EstimatorOptions()
             )
+            threshold = build_tracker(spec, make_estimator).occlusion_threshold
+            make = lambda spec=spec: build_tracker(spec, make_estimator)
+            rows.append(TrackerRow("+".join(spec.members), strategy, make, threshold if occlusion_threshold is None else occlusion_threshold))
     return rows
 
 
+def scene_name(config: SceneConfig) -> str:
+    """'scene-SEED-WxHxT' for procedural textures, 'real-SEED-WxHxT' for textures from a clip."""
+    kind = "scene" if config.texture_clip is None else "real"
+    return f"{kind}-{config.seed}-{config.width}x{config.height}x{config.n_frames}"
+
+
 def scene_videos(configs: Iterable[SceneConfig]) -> Iterator[tuple[str, Scene]]:
-    """(name, scene) for each config, generated one at a time; names say the seed and size."""
+    """(name, scene) for each config, generated one at a time; names say the texture kind,
+    the seed and the size (see `scene_name`)."""
     for config in configs:
-        yield f"scene-{config.seed}-{config.width}x{config.height}x{config.n_frames}", generate_scene(config)
+        yield scene_name(config), generate_scene(config)
 
 
 def davis_pairs(videos: Iterable[PointTrackVideo]) -> Iterator[tuple[str, PointTrackVideo]]:
@@ -174,20 +178,17 @@ def track_scene(row: TrackerRow, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
 
 
 def evaluate_scene(row: TrackerRow, scene: Scene, query_mode: str = "first") -> dict[str, float]:
-    """TAP-Vid metrics of a row on a scene, every reference pixel a query, scored in the
-    scene's own pixels."""
+    """TAP-Vid metrics and native-pixel precision of a row on a scene, every reference pixel
+    a query. Both are scored in the scene's own pixels (no rescaling to 256 x 256), so at
+    256 x 256 `native_within_1` / `_2` equal `pts_within_1` / `_2` in 'first' mode."""
     positions, occluded = track_scene(row, scene)
     t = positions.shape[0]
     n = positions.shape[2] * positions.shape[3]
     as_tracks = lambda p: p.reshape(t, 2, n).transpose(2, 0, 1)  # (T, 2, H, W) -> (N, T, 2)
-    return compute_tapvid_metrics(
-        np.full(n, scene.reference),
-        ~scene.visible.reshape(t, n).T,
-        as_tracks(scene.positions),
-        occluded.reshape(t, n).T,
-        as_tracks(positions),
-        query_mode,
-    )
+    queries, gt_occluded = np.full(n, scene.reference), ~scene.visible.reshape(t, n).T
+    gt_tracks, pred_tracks = as_tracks(scene.positions), as_tracks(positions)
+    metrics = compute_tapvid_metrics(queries, gt_occluded, gt_tracks, occluded.reshape(t, n).T, pred_tracks, query_mode)
+    return {**metrics, **native_precision(queries, gt_occluded, gt_tracks, pred_tracks)}
 
 
 def sample_points(values: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
@@ -225,11 +226,16 @@ def track_queries(row: TrackerRow, video: PointTrackVideo, query_mode: str = "fi
 
 
 def evaluate_video(row: TrackerRow, video: PointTrackVideo, query_mode: str = "first") -> dict[str, float]:
-    """TAP-Vid metrics of a row on a prepared TAP-Vid video, positions scored at the metric size."""
+    """TAP-Vid metrics of a row on a prepared TAP-Vid video, positions scored at the metric size
+    (256 x 256), and native-pixel precision scored at the tracking size: TAP-Vid DAVIS ships
+    its videos already resized, so the resolution the video is tracked at (`--davis-size`,
+    512 x 512 by default) is the only one its pixels have here."""
     tracks, occluded = track_queries(row, video, query_mode)
-    return compute_tapvid_metrics(
+    metrics = compute_tapvid_metrics(
         video.query_frames, video.gt_occluded, video.gt_tracks, occluded, video.to_metric(tracks), query_mode
     )
+    native = native_precision(video.query_frames, video.gt_occluded, video.to_tracking(video.gt_tracks), tracks)
+    return {**metrics, **native}
 
 
 def run_rows(

@@ -11,17 +11,26 @@ point; it is visible when it lies inside the frame and no layer in front of it c
 
 Convention: positions in pixels, x first, pixel centres at integer coordinates; "inside the
 frame" is [0, W) x [0, H), as for the tracker. Textures are procedural (no images are read),
-and the seed decides everything, so a config always gives the same scene.
+or, with `SceneConfig.texture_clip`, cut from the frames of a video (`real_texture_scenes`:
+the shipped example clip); the ground truth never depends on the texture, only on the
+motions. The seed decides everything else, so a config always gives the same scene (for a
+clip: the same decoded frames).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 from typing import Iterator
 
 import cv2
 import numpy as np
 
 _COVER = 0.5  # a layer covers a point where its alpha exceeds this
+
+# The project's shipped example clip (480 x 270, 72 frames), the texture source of
+# `real_texture_scenes`; it lives in the source checkout, next to the package.
+EXAMPLE_CLIP = Path(__file__).resolve().parents[2] / "examples" / "shot.mp4"
 
 
 @dataclass(frozen=True)
@@ -34,7 +43,11 @@ class SceneConfig:
     out of the frame); speed: pixels per frame of the fastest sprite; camera: scale of the
     camera motion (0 = static); deformation: amplitude in pixels of the non-rigid motion;
     brightness: relative amplitude of each layer's gain over time; noise: std of additive
-    Gaussian noise in 8-bit levels; blur: sigma in pixels of the lens blur (0 = none).
+    Gaussian noise in 8-bit levels; blur: sigma in pixels of the lens blur (0 = none);
+    sprite_spin: the fastest sprite rotation, degrees per frame; sprite_zoom: relative
+    amplitude of each sprite's scale change (spin, zoom, camera and deformation all 0 = pure
+    translations); texture_clip: path of a video whose frames texture the layers instead of
+    procedural textures (None = procedural).
     """
 
     height: int = 256
@@ -49,6 +62,9 @@ class SceneConfig:
     brightness: float = 0.15
     noise: float = 2.0
     blur: float = 0.6
+    sprite_spin: float = 1.0
+    sprite_zoom: float = 0.08
+    texture_clip: str | None = None
 
 
 @dataclass
@@ -86,6 +102,21 @@ def standard_scenes() -> list[SceneConfig]:
     return [SceneConfig(seed=seed) for seed in (11, 23, 37, 41, 59)]
 
 
+def real_texture_scenes(clip: Path | str = EXAMPLE_CLIP) -> list[SceneConfig]:
+    """The real-texture set: five 256 x 256 scenes of 48 frames, with the motions, occlusions,
+    brightness changes and noise of the standard set, textured with frames of `clip` (the
+    shipped example clip by default): one frame behind a moving camera, crops of other frames
+    on the sprites. Raises UsageError when the clip is missing."""
+    from ..errors import UsageError
+
+    clip = Path(clip)
+    if not clip.is_file():
+        raise UsageError(
+            f"texture clip '{clip}' does not exist; the real-texture scenes need examples/shot.mp4 of a source checkout."
+        )
+    return [SceneConfig(seed=seed, texture_clip=str(clip)) for seed in (101, 131, 151, 181, 191)]
+
+
 def generate_scene(config: SceneConfig) -> Scene:
     """Render `config` and compute its ground truth (see the module docstring)."""
     layers = _layers(config)
@@ -118,7 +149,11 @@ def _layers(config: SceneConfig) -> list:
     if not 0 <= config.reference < config.n_frames:
         raise ValueError(f"reference {config.reference} outside the {config.n_frames} frames")
     rng = np.random.default_rng(config.seed)
-    return [_Background(rng, config)] + [_Sprite(rng, config, k) for k in range(config.n_layers)]
+    if config.texture_clip is None:
+        textures = _ProceduralTextures()
+    else:
+        textures = _ClipTextures(_clip_frames(config.texture_clip), config.height, config.width)
+    return [_Background(rng, config, textures)] + [_Sprite(rng, config, k, textures) for k in range(config.n_layers)]
 
 
 def render_frames(config: SceneConfig) -> Iterator[np.ndarray]:
@@ -181,6 +216,91 @@ def _texture(rng: np.random.Generator, height: int, width: int) -> np.ndarray:
     return np.clip(centre + 45 * colour, 0, 255).reshape(height, width, 3).astype(np.float32)
 
 
+class _ProceduralTextures:
+    """Texture source of the standard scenes: `_texture`, drawing from the scene's generator
+    (in the order the layers are built, so the standard scenes never change)."""
+
+    def background(self, rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+        return _texture(rng, height, width)
+
+    def sprite(self, rng: np.random.Generator, size: int) -> np.ndarray:
+        return _texture(rng, size, size)
+
+
+@lru_cache(maxsize=2)
+def _clip_frames(path: str) -> np.ndarray:
+    """(F, h, w, 3) uint8 RGB: every frame of the video at `path`, decoded once per process
+    (read-only, shared by all the scenes textured with it). Raises UsageError when the file is
+    missing or not a decodable video."""
+    import av
+
+    from ..errors import UsageError
+
+    if not Path(path).is_file():
+        raise UsageError(f"texture clip '{path}' does not exist; pass a video file.")
+    try:
+        with av.open(path) as container:
+            frames = [frame.to_ndarray(format="rgb24") for frame in container.decode(video=0)]
+    except Exception as exc:  # any demux or decode failure means the file is not a usable video
+        raise UsageError(f"texture clip '{path}' is not a readable video ({exc}); pass a video file.") from exc
+    if not frames:
+        raise UsageError(f"texture clip '{path}' has no video frames; pass a video file.")
+    stack = np.stack(frames)
+    stack.flags.writeable = False
+    return stack
+
+
+def _resize(image: np.ndarray, height: int, width: int) -> np.ndarray:
+    """(h, w, 3) -> (height, width, 3) float32 in 0..255: area averaging to shrink (no
+    aliasing), bicubic to enlarge."""
+    shrink = height < image.shape[0] or width < image.shape[1]
+    resized = cv2.resize(image.astype(np.float32), (width, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_CUBIC)
+    return np.clip(resized, 0, 255)
+
+
+class _ClipTextures:
+    """Texture source of the real-texture scenes: frames of a clip, all magnified by the one
+    factor that makes a clip frame just cover the scene's frame, so the background and the
+    sprites keep the footage's grain relative to each other (above the clip's size the
+    textures are enlarged and hold less fine detail than true footage of that size).
+
+    The background is a frame (cropped at random where it is wider than the texture needs),
+    mirrored beyond its edges where the camera looks past it; each sprite is a square crop of another frame, flipped or turned by a multiple of
+    90 degrees so that it does not repeat the background behind it. Frames, crops and flips
+    come from the scene's generator.
+    """
+
+    def __init__(self, frames: np.ndarray, height: int, width: int):
+        self.frames = frames
+        self.scale = max(height / frames.shape[1], width / frames.shape[2])
+        self.unused = list(range(len(frames)))
+
+    def _frame(self, rng: np.random.Generator) -> np.ndarray:
+        # Every layer gets its own frame while the clip has frames left.
+        if not self.unused:
+            self.unused = list(range(len(self.frames)))
+        return self.frames[self.unused.pop(int(rng.integers(len(self.unused))))]
+
+    def background(self, rng: np.random.Generator, height: int, width: int) -> np.ndarray:
+        frame = self._frame(rng)
+        h, w = (max(1, int(round(n * self.scale))) for n in frame.shape[:2])
+        image = _resize(frame, h, w)
+        top, left = max(0, (height - h + 1) // 2), max(0, (width - w + 1) // 2)
+        image = cv2.copyMakeBorder(image, top, max(0, height - h - top), left, max(0, width - w - left), cv2.BORDER_REFLECT_101)
+        y = int(rng.integers(image.shape[0] - height + 1))
+        x = int(rng.integers(image.shape[1] - width + 1))
+        return np.ascontiguousarray(image[y : y + height, x : x + width])
+
+    def sprite(self, rng: np.random.Generator, size: int) -> np.ndarray:
+        frame = self._frame(rng)
+        side = min(frame.shape[0], frame.shape[1], max(1, int(round(size / self.scale))))
+        y = int(rng.integers(frame.shape[0] - side + 1))
+        x = int(rng.integers(frame.shape[1] - side + 1))
+        crop = _resize(frame[y : y + side, x : x + side], size, size)
+        crop = np.rot90(crop, int(rng.integers(4)))
+        return np.ascontiguousarray(crop[:, ::-1] if rng.random() < 0.5 else crop)
+
+
 def _wave(rng: np.random.Generator, n_frames: int, amplitude: float):
     """A smooth periodic signal of t with the given amplitude: t -> float."""
     period = rng.uniform(0.7, 1.6) * n_frames
@@ -212,10 +332,10 @@ def _coverage(mask: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
 class _Background:
     """The far plane: a texture larger than the frame, seen through homography H_t."""
 
-    def __init__(self, rng: np.random.Generator, config: SceneConfig):
+    def __init__(self, rng: np.random.Generator, config: SceneConfig, textures):
         h, w = config.height, config.width
         margin = int(np.ceil(0.4 * max(h, w)))
-        self.texture = _texture(rng, h + 2 * margin, w + 2 * margin)
+        self.texture = textures.background(rng, h + 2 * margin, w + 2 * margin)
         self.gain = _wave(rng, config.n_frames, config.brightness)
         c = config.camera
         self.tx, self.ty = (_wave(rng, config.n_frames, c * 0.08 * s) for s in (w, h))
@@ -261,12 +381,12 @@ class _Sprite:
 
     ROLES = ("drift", "sweep", "run")
 
-    def __init__(self, rng: np.random.Generator, config: SceneConfig, index: int):
+    def __init__(self, rng: np.random.Generator, config: SceneConfig, index: int, textures):
         h, w, n = config.height, config.width, config.n_frames
         role = self.ROLES[index % len(self.ROLES)]
         radius = min(h, w) * {"drift": 0.3, "sweep": 0.2, "run": 0.14}[role] * rng.uniform(0.85, 1.15)
         size = int(np.ceil(2.6 * radius)) | 1
-        self.texture = _texture(rng, size, size)
+        self.texture = textures.sprite(rng, size)
         self.centre = np.array([(size - 1) / 2, (size - 1) / 2])
         self.mask = self._shape(rng, size, radius)
         self.gain = _wave(rng, n, config.brightness)
@@ -286,8 +406,8 @@ class _Sprite:
             velocity, swing = max(config.speed, 0.75 * min(w, h) / n) * direction, np.zeros(2)
         sweep_period, sweep_phase = rng.uniform(0.8, 1.0) * n, rng.uniform(0.15, 0.35) * 2 * np.pi
         self.position = lambda t: start + velocity * t + swing * np.sin(2 * np.pi * t / sweep_period + sweep_phase)
-        self.base_angle, self.spin = rng.uniform(0, 2 * np.pi), rng.uniform(-1, 1) * np.deg2rad(1.0)
-        self.scale = _wave(rng, n, 0.08)
+        self.base_angle, self.spin = rng.uniform(0, 2 * np.pi), rng.uniform(-1, 1) * np.deg2rad(config.sprite_spin)
+        self.scale = _wave(rng, n, config.sprite_zoom)
         # d_t(y) = sum_j a_j e_j sin(w_j . y + f_j t + p_j); sum_j a_j |w_j| < 1 keeps y -> y + d_t(y)
         # invertible (a contraction for the fixed point in `from_canonical`).
         self.n_waves = 3

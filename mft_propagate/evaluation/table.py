@@ -13,7 +13,7 @@ from pathlib import Path
 
 from ..errors import UsageError
 from .runner import RowResult
-from .tapvid import THRESHOLDS, metric_names
+from .tapvid import NATIVE_THRESHOLDS, THRESHOLDS, metric_names, native_metric_names
 
 COLUMNS: tuple[tuple[str, str], ...] = (
     ("AJ", "average_jaccard"),
@@ -22,15 +22,26 @@ COLUMNS: tuple[tuple[str, str], ...] = (
 ) + tuple((f"<{x}", f"pts_within_{x}") for x in THRESHOLDS)
 
 
+# Native-pixel precision: named in px so that they do not read as the 256-normalised <1, <2.
+NATIVE_COLUMNS: tuple[tuple[str, str], ...] = tuple(
+    (f"<{x:g}px", name) for x, name in zip(NATIVE_THRESHOLDS, native_metric_names())
+)
+
 VISIBILITY_COLUMNS: tuple[tuple[str, str], ...] = (("prec", "visibility_precision"), ("recall", "visibility_recall"))
 
 
+def _value(mean: Mapping[str, float], key: str) -> float:
+    """A row's metric, NaN when the row lacks it (results made before a metric existed)."""
+    return mean.get(key, float("nan"))
+
+
 def format_table(results: Sequence[RowResult], title: str = "", visibility: bool = False) -> str:
-    """Per row: base, strategy, AJ, <delta^x_avg, OA, <1 .. <16 (the paper's Table 1), and with
-    `visibility` the precision and recall of predicted visibility (its Table 3); percent with
-    one decimal; the base is named once for consecutive rows that share it, as in the paper."""
-    groups = [COLUMNS[:3], COLUMNS[3:]] + ([VISIBILITY_COLUMNS] if visibility else [])
-    widths = [8, 7, 8]
+    """Per row: base, strategy, AJ, <delta^x_avg, OA, <1 .. <16 (the paper's Table 1), the
+    native-pixel precision <0.5px, <1px, <2px, and with `visibility` the precision and recall
+    of predicted visibility (its Table 3); percent with one decimal; the base is named once
+    for consecutive rows that share it, as in the paper."""
+    groups = [COLUMNS[:3], COLUMNS[3:], NATIVE_COLUMNS] + ([VISIBILITY_COLUMNS] if visibility else [])
+    widths = [8, 7, 7, 8]
     name_width = max([16] + [len(r.base) + 2 for r in results])
     header = f"{'base':<{name_width}}{'strategy':<12}" + "  ".join(
         "".join(f"{name:>{width}}" for name, _ in group) for group, width in zip(groups, widths)
@@ -43,7 +54,7 @@ def format_table(results: Sequence[RowResult], title: str = "", visibility: bool
         base = result.base if result.base != previous else ""
         previous = result.base
         values = "  ".join(
-            "".join(f"{100 * mean[key]:>{width}.1f}" for _, key in group) for group, width in zip(groups, widths)
+            "".join(f"{100 * _value(mean, key):>{width}.1f}" for _, key in group) for group, width in zip(groups, widths)
         )
         lines.append(f"{base:<{name_width}}{result.strategy:<12}{values}")
     return "\n".join(lines)
@@ -64,18 +75,21 @@ def _write_atomically(path: Path, data: bytes) -> None:
 
 
 def write_csv(results: Sequence[RowResult], path: Path) -> None:
-    """One line per row: base, strategy, then every metric (mean over videos) in percent."""
+    """One line per row: base, strategy, then every metric (mean over videos) in percent: the
+    TAP-Vid metrics, then the native-pixel precision `native_within_0.5`, `_1`, `_2`."""
+    names = metric_names() + native_metric_names()
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
-    writer.writerow(["base", "strategy", "videos"] + metric_names())
+    writer.writerow(["base", "strategy", "videos"] + names)
     for result in results:
         mean = result.mean
-        writer.writerow([result.base, result.strategy, len(result.per_video)] + [f"{100 * mean[k]:.3f}" for k in metric_names()])
+        writer.writerow([result.base, result.strategy, len(result.per_video)] + [f"{100 * _value(mean, k):.3f}" for k in names])
     _write_atomically(path, text.getvalue().encode())
 
 
 def write_json(results: Sequence[RowResult], path: Path, settings: Mapping[str, object] | None = None) -> None:
-    """{'settings': ..., 'rows': [{'base', 'strategy', 'mean', 'per_video'}]}; fractions in [0, 1]."""
+    """{'settings': ..., 'rows': [{'base', 'strategy', 'mean', 'per_video'}]}; fractions in [0, 1],
+    the TAP-Vid metrics and the native-pixel precision (`native_within_0.5`, `_1`, `_2`)."""
     document = {
         "settings": dict(settings or {}),
         "rows": [

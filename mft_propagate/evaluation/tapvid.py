@@ -15,6 +15,11 @@ Definitions, as the TAP-Vid benchmark states them:
 Counts are summed over all points and frames of one video; a benchmark number is the plain
 mean of the per-video numbers. TAP-Vid applies the pixel thresholds at 256 x 256: scale
 positions to that size before calling (see `davis.py`).
+
+Native-pixel precision (`native_within_x`, not a TAP-Vid metric): the same count as
+<delta^x in 'first' mode, at the sub-pixel thresholds a compositor cares about (0.5, 1 and
+2 px), measured in the pixels of the video as it is tracked instead of at 256 x 256 (see
+`native_precision`).
 """
 from __future__ import annotations
 
@@ -24,6 +29,7 @@ import numpy as np
 
 THRESHOLDS: tuple[int, ...] = (1, 2, 4, 8, 16)
 QUERY_MODES: tuple[str, ...] = ("first", "strided")
+NATIVE_THRESHOLDS: tuple[float, ...] = (0.5, 1, 2)
 
 
 def metric_names() -> list[str]:
@@ -34,6 +40,11 @@ def metric_names() -> list[str]:
         + [f"jaccard_{x}" for x in THRESHOLDS]
         + ["visibility_precision", "visibility_recall"]
     )
+
+
+def native_metric_names() -> list[str]:
+    """All keys of `native_precision`: `native_within_0.5`, `native_within_1`, `native_within_2`."""
+    return [f"native_within_{x:g}" for x in NATIVE_THRESHOLDS]
 
 
 def evaluation_mask(query_frames: np.ndarray, n_frames: int, query_mode: str) -> np.ndarray:
@@ -93,6 +104,41 @@ def compute_tapvid_metrics(
     metrics["average_pts_within_thresh"] = np.mean([metrics[f"pts_within_{x}"] for x in THRESHOLDS])
     metrics["average_jaccard"] = np.mean([metrics[f"jaccard_{x}"] for x in THRESHOLDS])
     return {name: float(metrics[name]) for name in metric_names()}
+
+
+def native_precision(
+    query_frames: np.ndarray,
+    gt_occluded: np.ndarray,
+    gt_tracks: np.ndarray,
+    pred_tracks: np.ndarray,
+) -> dict[str, float]:
+    """Share of visible ground-truth points predicted closer than 0.5, 1 and 2 native pixels.
+
+    The points counted are those of TAP-Vid's 'first' mode: frames after each point's query
+    frame where the ground truth is visible, whatever the predicted occlusion (a compositor
+    sees the position wherever the plate shows the point). Whatever query mode the TAP-Vid
+    metrics use, this one always counts the frames after the query, so that it means the
+    same in every table. Distances are strict (< x), as for <delta^x.
+
+    Args:
+        query_frames: (N,) int, query frame per point.
+        gt_occluded: (N, T) bool, True = occluded (or outside the frame).
+        gt_tracks, pred_tracks: (N, T, 2) float, positions in pixels, x first, at the
+            resolution the video is tracked at: no rescaling to 256 x 256 (either pixel
+            convention, centres or raster, as long as both use the same: only differences count).
+    Returns:
+        {name: fraction in [0, 1]} for every name of `native_metric_names()`; NaN where no
+        point is visible after its query frame.
+    """
+    gt_occluded = np.asarray(gt_occluded, dtype=bool)
+    visible = ~gt_occluded & evaluation_mask(query_frames, gt_occluded.shape[1], "first")
+    squared = np.sum((np.asarray(pred_tracks, np.float64) - np.asarray(gt_tracks, np.float64)) ** 2, axis=-1)
+    n_visible = visible.sum()
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return {
+            name: float((visible & (squared < x * x)).sum() / n_visible)
+            for name, x in zip(native_metric_names(), NATIVE_THRESHOLDS)
+        }
 
 
 def average_metrics(per_video: Iterable[Mapping[str, float]]) -> dict[str, float]:

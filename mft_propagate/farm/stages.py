@@ -18,7 +18,8 @@ import numpy as np
 from ..errors import UsageError
 from ..estimators.registry import EstimatorOptions, build_estimator
 from ..frames import FrameSource, open_source
-from ..pipeline import ScaledFrames, TrackConfig, TrackSummary, build_tracker, parse_ensemble, run_track
+from ..pipeline import ScaledFrames, TrackConfig, TrackSummary, run_track
+from ..tracking.build import build_tracker, members_of
 from ..tracking.mft import STRATEGIES
 from ..tracking.schedule import lefts_for, schedule
 from ..types import Estimator, PairFlow
@@ -39,9 +40,7 @@ class PairCounts:
 
 def member_backends(config: TrackConfig) -> list[str]:
     """The backends whose pairs a run needs: one, or the distinct members of an ensemble."""
-    if config.backend != "ensemble":
-        return [config.backend]
-    return list(dict.fromkeys(parse_ensemble(config.ensemble)))
+    return list(dict.fromkeys(config.tracker_spec().members))
 
 
 def fingerprint(config: TrackConfig, source: FrameSource) -> dict:
@@ -60,7 +59,8 @@ def fingerprint(config: TrackConfig, source: FrameSource) -> dict:
         "first_frame": int(source.frame_numbers[0]),
         "size": [source.width, source.height],
         "backends": member_backends(config),
-        "backend_options": config.backend_options,
+        # each backend's settings as built: its quality preset with the user's options on top
+        "settings": {name: config.tracker_spec().member_options(name).extra for name in member_backends(config)},
         "precision": config.precision,
         "scale": config.scale,
     }
@@ -146,9 +146,9 @@ class PairStage:
         self.deltas = STRATEGIES.get(config.strategy)
         if self.deltas is None:
             raise UsageError(f"unknown strategy '{config.strategy}'; choose one of: {', '.join(STRATEGIES)}.")
-        _, members = build_tracker(config)
-        names = [config.backend] if config.backend != "ensemble" else list(parse_ensemble(config.ensemble))
-        estimators = {name: member.estimator for name, member in zip(names, members)}  # one per distinct backend
+        spec = config.tracker_spec()
+        members = members_of(build_tracker(spec))
+        estimators = {name: member.estimator for name, member in zip(spec.members, members)}  # one per distinct backend
         self.frames = ScaledFrames(self.source, config.scale)
         self.estimators = [CachedEstimator(self.cache, name, self.source.frame_numbers, inner) for name, inner in estimators.items()]
 

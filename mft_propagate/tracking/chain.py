@@ -14,6 +14,9 @@ from ..types import PairFlow
 
 FLOW, OCCLUSION, SIGMA = slice(0, 2), slice(2, 3), slice(3, 4)
 
+# What wins a pixel where every candidate is occluded (see CandidateSelector).
+FALLBACKS = ("first", "lowest-sigma")
+
 
 def as_block(result: PairFlow, out: torch.Tensor | None = None) -> torch.Tensor:
     """(4, H, W) float32 (flow x, flow y, occlusion, sigma) of a PairFlow, on its device.
@@ -58,7 +61,11 @@ class CandidateSelector:
         - chaining samples the pair bilinearly at p + result.flow (grid_sample, align_corners=True,
           zero outside the image); occlusion = max of both; sigma = sqrt(sigma_1**2 + sigma_2**2)
         - selection: score = -sigma, -inf where occlusion > occlusion_threshold; the highest score
-          wins, ties (all occluded included) go to the earliest candidate
+          wins, ties (all occluded included) go to the earliest candidate. With
+          fallback='lowest-sigma', where every candidate is occluded the one of lowest sigma
+          wins instead of the earliest (visible candidates still always beat occluded ones):
+          the position of a hidden pixel then comes from its most certain chain, which is
+          where the tracker picks it up again when it reappears
         - pixels whose p + flow leaves [0, W) x [0, H) get occlusion 1
     grid_sample runs threads over batch entries only, so the pixels are sampled as `bands`
     batch entries of consecutive pixels (see `_bands`); this changes no value, only who computes it.
@@ -74,10 +81,14 @@ class CandidateSelector:
         device: torch.device | str,
         occlusion_threshold: float,
         bands: int | None = None,
+        fallback: str = "first",
     ) -> None:
+        if fallback not in FALLBACKS:
+            raise ValueError(f"unknown fallback {fallback!r}; expected one of {FALLBACKS}")
         self.height, self.width, self.device = height, width, torch.device(device)
         self.occlusion_threshold = occlusion_threshold
         self.bands = bands
+        self.fallback = fallback
         ys, xs = torch.meshgrid(
             torch.arange(height, dtype=torch.float32, device=device),
             torch.arange(width, dtype=torch.float32, device=device),
@@ -98,6 +109,7 @@ class CandidateSelector:
         self._candidate = empty(4)  # (p + f + sampled flow, occlusion, sigma) of a rival candidate
         self._best_cost, self._square = empty(1), empty(1)  # best cost: sigma, inf where occluded
         self._better, self._occluded = empty(1, torch.bool), empty(1, torch.bool)
+        self._best_occluded, self._tie = empty(1, torch.bool), empty(1, torch.bool)
         self._outside = empty(2, torch.bool)
 
     def select(self, results: list[torch.Tensor], pairs: list[PairFlow]) -> torch.Tensor:
@@ -111,6 +123,9 @@ class CandidateSelector:
             self._chain(result, as_block(pair, out=self._pair), out)
             if k == 0:
                 continue
+            if self.fallback == "lowest-sigma":
+                self._fold_lowest_sigma(k, out, best)
+                continue
             if k == 1:  # the best cost so far is only needed once there is a rival
                 torch.gt(best[OCCLUSION], self.occlusion_threshold, out=self._occluded)
                 torch.where(self._occluded, self._inf, best[SIGMA], out=self._best_cost)
@@ -122,6 +137,20 @@ class CandidateSelector:
             torch.where(self._better, out, best, out=best)
         self._finish(best)
         return best
+
+    def _fold_lowest_sigma(self, k: int, out: torch.Tensor, best: torch.Tensor) -> None:
+        """Folds rival `out` into `best`: it wins where it is visible and best is not, or where
+        both are equally visible (or both occluded) and it is strictly lower in sigma."""
+        if k == 1:
+            torch.gt(best[OCCLUSION], self.occlusion_threshold, out=self._best_occluded)
+        torch.gt(out[OCCLUSION], self.occlusion_threshold, out=self._occluded)
+        torch.eq(self._occluded, self._best_occluded, out=self._tie)
+        torch.lt(out[SIGMA], best[SIGMA], out=self._better)
+        self._better &= self._tie
+        self._better |= self._best_occluded & self._occluded.logical_not()
+        self._best_occluded &= self._better.logical_not()
+        self._best_occluded |= self._better & self._occluded
+        torch.where(self._better, out, best, out=best)
 
     def _chain(self, result: torch.Tensor, pair: torch.Tensor, out: torch.Tensor) -> None:
         """One candidate reference->target into `out`: (p + f + sampled flow, occlusion, sigma)."""

@@ -14,7 +14,7 @@ import torch
 
 from ..errors import UsageError
 from ..types import Estimator, PairFlow
-from .chain import CandidateSelector, as_block, as_pair_flow
+from .chain import FALLBACKS, CandidateSelector, as_block, as_pair_flow
 from .schedule import STRATEGIES, max_finite_delta, normalise_deltas, schedule
 
 __all__ = ["MFT", "STRATEGIES", "schedule"]
@@ -31,6 +31,8 @@ class MFT:
         strategies are `STRATEGIES["mft" | "direct" | "chain"]`.
     occlusion_threshold: candidates whose occlusion exceeds it never win a pixel (RAFT 0.02,
         RoMa / DKM 0.95).
+    fallback: where every candidate of a pixel is occluded, 'first' (the official MFT) keeps the
+        earliest candidate, 'lowest-sigma' the most certain one (see chain.CandidateSelector).
     """
 
     def __init__(
@@ -38,8 +40,12 @@ class MFT:
         estimator: Estimator,
         deltas: Sequence[float] = STRATEGIES["mft"],
         occlusion_threshold: float = 0.02,
+        fallback: str = "first",
     ) -> None:
+        if fallback not in FALLBACKS:
+            raise UsageError(f"MFT fallback '{fallback}' is unknown; use one of: {', '.join(FALLBACKS)}.")
         self.estimator = estimator
+        self.fallback = fallback
         self.deltas = normalise_deltas(deltas)
         self.occlusion_threshold = float(occlusion_threshold)
         self._batched = hasattr(estimator, "pairs") and hasattr(estimator, "reset")
@@ -85,7 +91,7 @@ class MFT:
                 pairs = self._pairs(lefts, t, image)
                 device = pairs[0].flow.device
                 if selector is None or selector.device != device:
-                    selector = CandidateSelector(height, width, device, self.occlusion_threshold)
+                    selector = CandidateSelector(height, width, device, self.occlusion_threshold, fallback=self.fallback)
                 block = selector.select([self._memory[left][1].to(device) for left in lefts], pairs)
                 self._forget_before(t, direction, reference)
                 if self._horizon > 0:

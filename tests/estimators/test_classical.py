@@ -148,7 +148,22 @@ def test_registry_builds_the_default_backend_with_overrides():
     assert occlusion_threshold("classical") == OCCLUSION_THRESHOLD
 
 
-@pytest.mark.parametrize("extra", [{"nonsense": 1}, {"preset": "slowest"}, {"max_side": "big"}, {"patch_stride": 8}])
+def test_scale_lowers_the_working_grid_and_the_quality_presets_are_settings():
+    from mft_propagate.estimators.registry import quality_settings
+
+    assert build(EstimatorOptions(device="cpu")).config.max_side == 640
+    assert build(EstimatorOptions(device="cpu", scale=0.5)).config.max_side == 320
+    image = np.zeros((720, 1280, 3), np.uint8)
+    assert build(EstimatorOptions(device="cpu", scale=0.5))._prepare(image).grey.shape == (180, 320)
+    assert build(EstimatorOptions(device="cpu", extra=quality_settings("classical", "draft"))).config.finest_scale == 1
+    assert build(EstimatorOptions(device="cpu", extra=quality_settings("classical", "best"))).config.max_side == 1280
+    with pytest.raises(UsageError):
+        quality_settings("classical", "ultra")
+
+
+@pytest.mark.parametrize(
+    "extra", [{"nonsense": 1}, {"preset": "slowest"}, {"max_side": "big"}, {"patch_stride": 8}, {"finest_scale": 7}]
+)
 def test_bad_settings_are_usage_errors(extra):
     with pytest.raises(UsageError):
         build(EstimatorOptions(device="cpu", extra=extra))

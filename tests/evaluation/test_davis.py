@@ -56,6 +56,9 @@ def test_first_mode_queries_the_first_visible_frame(pickle_path):
     # a tracker that returns the query point scores it exactly where the ground truth is
     at_query = video.to_metric(video.query_points)
     np.testing.assert_allclose(at_query, video.gt_tracks[np.arange(len(kept)), video.query_frames], atol=1e-4)
+    # and back: the ground truth in tracker pixels at the tracking size (native precision's scale)
+    np.testing.assert_allclose(video.to_tracking(at_query), video.query_points, atol=1e-4)
+    np.testing.assert_allclose(video.to_tracking(video.gt_tracks), entry["points"][kept] * [48, 64] - 0.5, atol=1e-4)
 
 
 def test_strided_mode_queries_every_fifth_frame():

@@ -20,11 +20,45 @@ def test_eval_on_generated_scenes_prints_the_table_and_writes_files(tmp_path, ca
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("generated scenes: 1 x 40x32, 5 frames")
     assert lines[3].split()[:2] == ["classical", "mft"] and lines[4].split()[0] == "direct"
-    assert len(lines[3].split()) == 10
+    assert lines[1].split()[-3:] == ["<0.5px", "<1px", "<2px"] and len(lines[3].split()) == 13
     with open(out_csv) as handle:
-        assert [row["strategy"] for row in csv.DictReader(handle)] == ["mft", "direct"]
+        rows = list(csv.DictReader(handle))
+    assert [row["strategy"] for row in rows] == ["mft", "direct"]
+    assert 0 <= float(rows[0]["native_within_0.5"]) <= float(rows[0]["native_within_1"]) <= float(rows[0]["native_within_2"]) <= 100
     document = json.loads(out_json.read_text())
     assert list(document["rows"][0]["per_video"]) == ["scene-11-40x32x5"]
+    assert document["settings"]["dataset"] == "scenes"
+    # at 40x32 the scene's pixels are the native ones, so in 'first' mode the two agree
+    mean = document["rows"][0]["mean"]
+    assert (mean["native_within_1"], mean["native_within_2"]) == (mean["pts_within_1"], mean["pts_within_2"])
+
+
+@pytest.mark.parametrize("choice", [["--scene-set", "real", "--scenes", "1"], ["--scenes", "real", "--seed", "3"]])
+def test_eval_on_real_texture_scenes(tmp_path, capsys, choice):
+    out_json = tmp_path / "t.json"
+    arguments = ["eval", *choice, "--size", "40x32", "--length", "3", "--strategies", "direct", "--json", str(out_json)]
+    assert main(arguments) == 0
+    lines = capsys.readouterr().out.splitlines()
+    count = 1 if "1" in choice else 5
+    assert lines[0].startswith(f"real-texture scenes (shot.mp4): {count} x 40x32, 3 frames")
+    assert lines[3].split()[:2] == ["classical", "direct"] and len(lines[3].split()) == 13
+    document = json.loads(out_json.read_text())
+    assert document["settings"]["dataset"] == "real-scenes"
+    names = list(document["rows"][0]["per_video"])
+    assert names == (["real-101-40x32x3"] if count == 1 else [f"real-{3 + i}-40x32x3" for i in range(5)])
+
+
+def test_size_and_scene_set_options_make_the_configs():
+    from mft_propagate.cli import build_parser
+    from mft_propagate.commands.evaluate import _scene_configs
+    from mft_propagate.evaluation.scenes import EXAMPLE_CLIP, real_texture_scenes, standard_scenes
+
+    parse = lambda *a: _scene_configs(build_parser().parse_args(["eval", *a]))
+    assert parse() == standard_scenes()
+    assert parse("--scene-set", "real") == parse("--scenes", "real") == real_texture_scenes()
+    hd = parse("--scenes", "real", "--size", "1280x720", "--length", "4")
+    assert [(c.width, c.height, c.n_frames, c.texture_clip) for c in hd] == [(1280, 720, 4, str(EXAMPLE_CLIP))] * 5
+    assert [(c.width, c.height) for c in parse("--size", "1280x720")] == [(1280, 720)] * 5
 
 
 def test_eval_on_a_tapvid_pickle(tmp_path, capsys):
@@ -45,6 +79,10 @@ def test_eval_on_a_tapvid_pickle(tmp_path, capsys):
         (["--size", "8x8"], "--size '8x8' is too small"),
         (["--size", "big"], "--size 'big' is not WIDTHxHEIGHT"),
         (["--scenes", "0"], "--scenes 0 must be at least 1"),
+        (["--scenes", "many"], "--scenes 'many' is neither a number of scenes nor a scene set (standard, real)"),
+        (["--scene-set", "davis"], "unknown scene set 'davis' for --scene-set; choose from: standard, real"),
+        (["--scene-set", "standard", "--scenes", "real"], "--scenes real contradicts --scene-set standard"),
+        (["--size", "1280x"], "--size '1280x' is not WIDTHxHEIGHT"),
         (["--davis", "missing.pkl"], "'missing.pkl' does not exist"),
         (["--strategies", "zigzag"], "unknown strategy 'zigzag'"),
         (["--backends", "nope"], "unknown backend 'nope'"),

@@ -66,6 +66,8 @@ def test_exact_tracker_scores_everything_and_a_shift_costs_the_small_thresholds(
     assert mean["pts_within_1"] == 0.0
     assert mean["pts_within_2"] == mean["pts_within_16"] == 1.0
     assert mean["average_pts_within_thresh"] == pytest.approx(0.8)
+    # native pixels are the scene's: a 1.5 px shift is within 2 px only
+    assert (mean["native_within_0.5"], mean["native_within_1"], mean["native_within_2"]) == (0.0, 0.0, 1.0)
 
 
 def _pickle_from_scene(scene, path, n_points=40):
@@ -88,6 +90,9 @@ def test_sparse_queries_are_sampled_from_the_dense_result(scene, tmp_path):
     assert exact.mean["occlusion_accuracy"] == pytest.approx(1.0)
     # scored at the 256-pixel metric size, a 1.5 px shift at 48 px wide is 8 px
     assert shifted.mean["pts_within_4"] == 0.0 and shifted.mean["pts_within_16"] == 1.0
+    # ... while natively, at the tracking size, it stays 1.5 px: within 2 px, not within 1
+    assert exact.mean["native_within_0.5"] == pytest.approx(1.0)
+    assert shifted.mean["native_within_1"] == 0.0 and shifted.mean["native_within_2"] == 1.0
 
 
 def test_strided_queries_track_both_ways_from_each_query_frame(scene, tmp_path):

@@ -10,6 +10,8 @@ from mft_propagate.evaluation.tapvid import (
     compute_tapvid_metrics,
     evaluation_mask,
     metric_names,
+    native_metric_names,
+    native_precision,
 )
 
 
@@ -131,3 +133,52 @@ def test_benchmark_number_is_the_mean_over_videos_not_over_points():
     assert average_metrics([one, other])["pts_within_16"] == pytest.approx(0.5)
     with pytest.raises(ValueError):
         average_metrics([])
+
+
+def test_native_metric_names():
+    assert native_metric_names() == ["native_within_0.5", "native_within_1", "native_within_2"]
+
+
+def test_native_precision_by_hand():
+    # Frame 0 is the query (its 9 px error is not scored); errors on frames 1..6, all visible:
+    # 0.25, 0.5, 1, 1.75, 3 px along x and (1.5, 2) = 2.5 px on the diagonal.
+    gt, pred = _track([9.0, 0.25, 0.5, 1.0, 1.75, 3.0, 0.0])
+    pred[0, 6] += (1.5, 2.0)
+    visible = np.zeros((1, 7), bool)
+    m = native_precision(np.array([0]), visible, gt, pred)
+    # strict: 0.5 is not within 0.5, 1 not within 1
+    assert m == pytest.approx({"native_within_0.5": 1 / 6, "native_within_1": 2 / 6, "native_within_2": 4 / 6})
+
+
+def test_native_precision_counts_visible_points_after_the_query_whatever_the_prediction():
+    # Query on frame 2 of point 0 and frame 0 of point 1; all predictions exact but for
+    # point 0, frame 4 (5 px off).
+    gt = np.zeros((2, 5, 2))
+    pred = gt.copy()
+    pred[0, 4, 0] = 5.0
+    gt_occluded = np.array([[False, False, False, True, False], [False, True, False, False, False]])
+    # Frames 0 and 1 of point 0 are visible but before its query: not counted; frame 3 is
+    # occluded: not counted. Counted: point 0 frame 4 (wrong), point 1 frames 2, 3, 4 (right).
+    m = native_precision(np.array([2, 0]), gt_occluded, gt, pred)
+    assert m["native_within_0.5"] == m["native_within_2"] == pytest.approx(3 / 4)
+    # Predicted occlusion plays no part: the function does not even take it.
+    nothing = native_precision(np.array([0]), np.array([[False, True]]), gt[:1, :2], pred[:1, :2])
+    assert all(np.isnan(v) for v in nothing.values())
+
+
+def test_native_precision_differs_from_the_256_normalised_delta_off_256():
+    # A 512 x 288 video (HD-like aspect), predictions 1.5 native px off along x.
+    size = np.array([512.0, 288.0])
+    rng = np.random.default_rng(4)
+    gt = rng.uniform(0, 1, (20, 6, 2)) * size
+    pred = gt + np.array([1.5, 0.0])
+    visible = np.zeros((20, 6), bool)
+    queries = np.zeros(20, int)
+    native = native_precision(queries, visible, gt, pred)
+    normalised = compute_tapvid_metrics(queries, visible, gt * 256 / size, visible, pred * 256 / size, "first")
+    # at 256 x 256 the error is 1.5 * 256 / 512 = 0.75 px: within 1 there, not natively
+    assert normalised["pts_within_1"] == 1.0
+    assert native["native_within_1"] == 0.0 and native["native_within_2"] == 1.0
+    # unscaled (as for a 256 x 256 video), the two agree at their common thresholds
+    same = compute_tapvid_metrics(queries, visible, gt, visible, pred, "first")
+    assert (same["pts_within_1"], same["pts_within_2"]) == (native["native_within_1"], native["native_within_2"])

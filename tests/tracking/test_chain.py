@@ -21,8 +21,9 @@ def _sample(field: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
     return F.grid_sample(field[None], grid, align_corners=True)[0]
 
 
-def _reference(results: list[PairFlow], pairs: list[PairFlow]) -> PairFlow:
-    """Each candidate chained on its own, stacked, scored, argmax-selected, then outside -> occluded."""
+def _reference(results: list[PairFlow], pairs: list[PairFlow], fallback: str = "first") -> PairFlow:
+    """Each candidate chained on its own, stacked, scored, argmax-selected, then outside -> occluded.
+    fallback 'lowest-sigma': where no candidate is visible, the score is -sigma over all of them."""
     H, W = results[0].flow.shape[-2:]
     ys, xs = torch.meshgrid(torch.arange(H), torch.arange(W), indexing="ij")
     p = torch.stack((xs, ys)).float()
@@ -35,6 +36,9 @@ def _reference(results: list[PairFlow], pairs: list[PairFlow]) -> PairFlow:
     flow, occlusion, sigma = torch.stack(flows), torch.stack(occlusions), torch.stack(sigmas)
     score = -sigma
     score[occlusion > THRESHOLD] = -torch.inf
+    if fallback == "lowest-sigma":
+        none_visible = (occlusion > THRESHOLD).all(dim=0, keepdim=True).expand_as(score)
+        score = torch.where(none_visible, -sigma, score)
     best = score.max(dim=0, keepdim=True).indices
     out = PairFlow(
         flow.gather(0, best.expand(1, 2, H, W))[0],
@@ -70,6 +74,32 @@ def test_select_equals_the_plain_arithmetic_bit_for_bit(candidates):
     assert torch.equal(got[2:3], expected.occlusion)
     assert torch.equal(got[3:4], expected.sigma)
     assert (expected.occlusion == 1).any() and (expected.occlusion < THRESHOLD).any()
+
+
+@pytest.mark.parametrize("candidates", [2, 7])
+def test_lowest_sigma_fallback_equals_the_plain_arithmetic(candidates):
+    generator = torch.Generator().manual_seed(10 + candidates)
+    results = [_random(generator, 4.0) for _ in range(candidates)]
+    pairs = [_random(generator, 3.0) for _ in range(candidates)]
+    for r in results:  # a band of pixels where every candidate is occluded
+        r.occlusion[:, :5] = 1.0
+    expected = _reference(results, pairs, fallback="lowest-sigma")
+    official = _reference(results, pairs)
+    got = CandidateSelector(H, W, "cpu", THRESHOLD, fallback="lowest-sigma").select([as_block(r) for r in results], pairs)
+    assert torch.equal(got[:2], expected.flow)
+    assert torch.equal(got[2:3], expected.occlusion)
+    assert torch.equal(got[3:4], expected.sigma)
+    # Only pixels without a visible candidate (the official winner is occluded there) differ
+    # from the official rule, and there the sigma is lower.
+    changed = (expected.sigma != official.sigma)[0]
+    assert changed[:5].any()
+    assert not (changed & (official.occlusion[0] <= THRESHOLD)).any()
+    assert (expected.sigma[0][changed] < official.sigma[0][changed]).all()
+
+
+def test_unknown_fallback_is_refused():
+    with pytest.raises(ValueError):
+        CandidateSelector(H, W, "cpu", THRESHOLD, fallback="best")
 
 
 @pytest.mark.parametrize("bands", [None, 1, 2, 3, 4, 5, 7, 64])

@@ -8,6 +8,8 @@ if TYPE_CHECKING:
     from .estimator import DKMEstimator
 
 OCCLUSION_THRESHOLD = 0.95  # the paper's threshold for MFT with DKM
+# --quality presets: draft skips the upsampled refinement pass.
+QUALITY = {"draft": {"upsample_resolution": "none"}, "standard": {}, "best": {}}
 
 
 def build(options: "EstimatorOptions") -> "DKMEstimator":

@@ -8,6 +8,8 @@ if TYPE_CHECKING:
     from .adapter import RaftEstimator
 
 OCCLUSION_THRESHOLD = 0.02  # the paper's threshold for MFT with RAFT
+# --quality presets: RAFT's refinement iterations (MFT publishes 12).
+QUALITY = {"draft": {"iterations": 6}, "standard": {}, "best": {"iterations": 24}}
 
 
 def build(options: "EstimatorOptions") -> "RaftEstimator":

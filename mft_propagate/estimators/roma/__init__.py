@@ -24,6 +24,8 @@ if TYPE_CHECKING:
 
 # "Dense Matchers for Dense Tracking": MFT's occlusion threshold with RoMa.
 OCCLUSION_THRESHOLD = 0.95
+# --quality presets: draft skips the upsampled refinement pass (the paper's coarse 560 only).
+QUALITY = {"draft": {"upsample_resolution": "none"}, "standard": {}, "best": {}}
 
 MATCHER_FILE = "roma_outdoor.pth"
 DINOV2_FILE = "dinov2_vitl14_pretrain.pth"
