@@ -8,8 +8,9 @@ hand-over is a bounded queue, so memory stays flat whatever the shot length.
 """
 from __future__ import annotations
 
+import hashlib
+import json
 import math
-import os
 import queue
 import threading
 import time
@@ -27,11 +28,14 @@ from .errors import UsageError
 from .estimators.registry import EstimatorOptions
 from .frames import FrameSource, open_source
 from .frames.base import FrameCache as RecentFrames
+from .frames.base import frame_digest
+from .output.atomic import NAME_MAX
 from .output.exr import frame_path, read_frame, write_frame
+from .output.folder import claim_output, refuse_input_folder
 from .output.frame import FlowFrame, FrameInfo
 from .tracking.build import TrackerSpec, build_tracker, members_of
-from .tracking.ensemble import EnsembleFlow
-from .tracking.mft import schedule
+from .tracking.ensemble import Ensemble, EnsembleFlow
+from .tracking.mft import MFT, schedule
 from .types import Estimator, PairFlow
 
 
@@ -94,9 +98,14 @@ class TrackConfig:
         )
 
 
-# Builds one backend's estimator for a shot: (backend name, options, the shot being tracked).
-# The farm stages pass one that serves pairs from a pair cache keyed by the shot's frame numbers.
-EstimatorFactory = Callable[[str, EstimatorOptions, FrameSource], Estimator]
+# Builds one backend's estimator for a shot: (backend name, options, the shot's frames as
+# estimated). The farm stages pass one that serves pairs from a pair cache keyed by the shot's
+# frame numbers and the frames' content digests.
+EstimatorFactory = Callable[[str, EstimatorOptions, "ScaledFrames"], Estimator]
+
+# Frames smaller than this on either side (after --scale) give optical flow nothing to work on,
+# and OpenCV's DIS fails or crashes on them.
+MIN_ESTIMATION_SIDE = 16
 
 
 @dataclass
@@ -112,20 +121,37 @@ class TrackSummary:
     frames_skipped: int = 0
 
 
+def estimation_size(source: FrameSource, scale: float) -> tuple[int, int]:
+    """(height, width) the frames of `source` are estimated at with --scale `scale`;
+    UsageError for a scale outside (0, 1] or a size too small to estimate flow on."""
+    if not scale > 0 or scale > 1:
+        raise UsageError(f"--scale {scale} must be in (0, 1]; 1 estimates at the source resolution.")
+    height, width = max(1, round(source.height * scale)), max(1, round(source.width * scale))
+    if min(height, width) < MIN_ESTIMATION_SIDE:
+        shrunk = f", at --scale {scale} {width}x{height}," if scale != 1 else ""
+        raise UsageError(
+            f"the frames of {source.path} are {source.width}x{source.height}{shrunk} too small to track: optical flow needs "
+            f"at least {MIN_ESTIMATION_SIDE} pixels a side, so use a larger --scale or larger frames."
+        )
+    return height, width
+
+
 class ScaledFrames(Sequence[np.ndarray]):
     """A frame source resized for estimation, safe to read from several threads.
 
     Keeps the most recently read `capacity` frames, which covers MFT's window of lefts, so the
-    chaining thread finds the frames the estimation thread has just decoded.
+    chaining thread finds the frames the estimation thread has just decoded. The size is
+    checked (estimation_size) on construction. digest(i) is the content digest of source frame
+    i, taken when it is first decoded.
     """
 
     def __init__(self, source: FrameSource, scale: float, capacity: int = 40):
         self.source = source
         self.scale = scale
-        self.height = max(1, round(source.height * scale))
-        self.width = max(1, round(source.width * scale))
+        self.height, self.width = estimation_size(source, scale)
         self.decode_seconds = 0.0
         self._frames = RecentFrames(capacity)
+        self._digests: dict[int, bytes] = {}
         self._lock = threading.Lock()
 
     def __len__(self) -> int:
@@ -138,11 +164,47 @@ class ScaledFrames(Sequence[np.ndarray]):
                 return cached
             start = time.perf_counter()
             image = self.source[index]
+            if index not in self._digests:
+                self._digests[index] = frame_digest(image)
             if (self.height, self.width) != image.shape[:2]:
                 image = cv2.resize(image, (self.width, self.height), interpolation=cv2.INTER_AREA)
             self.decode_seconds += time.perf_counter() - start
             self._frames.put(index, image)
             return image
+
+    def digest(self, index: int) -> bytes:
+        """The content digest (frames.base.frame_digest) of source frame `index`."""
+        with self._lock:
+            known = self._digests.get(index)
+        if known is None:
+            self[index]
+            known = self._digests[index]
+        return known
+
+
+class ContentDigests:
+    """For each tracked frame, a digest of the decoded frames its result depends on: the
+    frames from the reference through it (MFT's lefts always lie between the two)."""
+
+    def __init__(self, frames: ScaledFrames, reference: int):
+        self.frames = frames
+        self.reference = reference
+        self._chained: dict[int, bytes] = {}
+
+    def __call__(self, index: int) -> str:
+        if self.reference not in self._chained:
+            self._chained[self.reference] = self._link(b"", self.reference)
+        step = 1 if index > self.reference else -1
+        known = index
+        while known not in self._chained:
+            known -= step
+        while known != index:
+            known += step
+            self._chained[known] = self._link(self._chained[known - step], known)
+        return self._chained[index].hex()
+
+    def _link(self, previous: bytes, index: int) -> bytes:
+        return hashlib.blake2b(previous + self.frames.digest(index), digest_size=16).digest()
 
 
 class _Stop(Exception):
@@ -178,6 +240,8 @@ class PairPrefetcher:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._steps: Iterator[tuple[int, list[int], list[PairFlow]]] = iter(())
+        if hasattr(estimator, "refine"):  # runs in the tracker's thread, on the estimator itself
+            self.refine = estimator.refine
 
     def reset(self) -> None:
         self.close()
@@ -285,20 +349,6 @@ def _with_position_source(scaled: PairFlow, original: PairFlow) -> PairFlow:
     return EnsembleFlow(scaled.flow, scaled.occlusion, scaled.sigma, source)
 
 
-def _check_out_dir(out_dir: Path, name: str, overwrite: bool) -> None:
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create the output folder {out_dir} ({exc.strerror or exc}).") from None
-    if not os.access(out_dir, os.W_OK):
-        raise UsageError(f"the output folder {out_dir} cannot be written; choose another --out.")
-    existing = sorted(out_dir.glob(f"{name}.*.exr"))
-    if existing and not overwrite:
-        raise UsageError(
-            f"{out_dir} already holds {len(existing)} output file(s) such as {existing[0].name}; pass --overwrite to replace them."
-        )
-
-
 def _frame_index(source: FrameSource, frame_number: int, what: str) -> int:
     numbers = list(source.frame_numbers)
     if frame_number not in numbers:
@@ -308,6 +358,27 @@ def _frame_index(source: FrameSource, frame_number: int, what: str) -> int:
     return numbers.index(frame_number)
 
 
+def run_info(config: TrackConfig, spec: TrackerSpec, source: FrameSource, reference: int, occlusion_threshold: float) -> FrameInfo:
+    """The header of this run's output files (the reference frame's; others differ in frame
+    and content_digest): every setting that changes the output."""
+    numbers = source.frame_numbers
+    number = int(numbers[reference])
+    settings = {name: spec.member_options(name).extra for name in dict.fromkeys(spec.members)}
+    return FrameInfo(
+        frame=number,
+        reference_frame=number,
+        backend=spec.label,
+        source=str(config.source),
+        occlusion_threshold=occlusion_threshold,
+        quality=config.quality,
+        strategy=config.strategy,
+        scale=config.scale,
+        precision=config.precision,
+        frame_range=f"{numbers[0]}-{numbers[-1]}",
+        backend_settings=json.dumps(settings, sort_keys=True, default=str),
+    )
+
+
 def run_track(
     config: TrackConfig,
     progress: Callable[[int, int], None] | None = None,
@@ -315,36 +386,48 @@ def run_track(
 ) -> TrackSummary:
     """Track every pixel of the reference frame through the shot and write one EXR per frame.
 
-    progress(done, total) is called after each written (or, with config.resume, kept) frame.
-    estimators: builds each backend's estimator for the opened shot; default build_estimator.
+    Everything is checked before the output folder is touched: the source, the reference, the
+    frame size, the settings and the weights; the output folder may not hold the source, and
+    is held by one run at a time (output.folder). progress(done, total) is called after each
+    written (or, with config.resume, kept) frame. estimators: builds each backend's estimator
+    for the shot's frames; default build_estimator.
     """
-    if not config.scale > 0 or config.scale > 1:
-        raise UsageError(f"--scale {config.scale} must be in (0, 1]; 1 estimates at the source resolution.")
     source = open_source(config.source, frames=config.frames, start_number=config.start_number)
     reference = _frame_index(source, config.reference, "--ref")
-    _check_out_dir(config.out_dir, source.name, config.overwrite or config.resume)
+    frames = ScaledFrames(source, config.scale)
+    refuse_input_folder(config.out_dir, source.files)
+    longest = frame_path(config.out_dir, source.name, max(source.frame_numbers)).name
+    if len(longest.encode()) > NAME_MAX:
+        raise UsageError(f"the output file names ({longest}) are longer than file systems allow; rename the source to a shorter name.")
     spec = config.tracker_spec()
     if estimators is None:
         tracker = build_tracker(spec)
     else:
-        tracker = build_tracker(spec, lambda name, options: estimators(name, options, source))
+        tracker = build_tracker(spec, lambda name, options: estimators(name, options, frames))
     members = members_of(tracker)
+    info = run_info(config, spec, source, reference, tracker.occlusion_threshold)
+    with claim_output(config.out_dir, source.name, info, overwrite=config.overwrite, resume=config.resume):
+        return _track(config, source, frames, reference, tracker, members, info, progress)
 
+
+def _track(
+    config: TrackConfig,
+    source: FrameSource,
+    frames: ScaledFrames,
+    reference: int,
+    tracker: MFT | Ensemble,
+    members: list[MFT],
+    info: FrameInfo,
+    progress: Callable[[int, int], None] | None,
+) -> TrackSummary:
+    """The run itself, once everything is checked and the output folder is held."""
     start = time.perf_counter()
-    frames = ScaledFrames(source, config.scale)
     drivers = []
     for member in members:
         plan = schedule(len(frames), reference, member.deltas)
         member.estimator = PairPrefetcher(member.estimator, frames, plan, threaded=config.overlap)
         drivers.append(member.estimator)
-    info = FrameInfo(
-        frame=int(source.frame_numbers[reference]),
-        reference_frame=int(source.frame_numbers[reference]),
-        backend=spec.label,
-        source=str(config.source),
-        occlusion_threshold=tracker.occlusion_threshold,
-    )
-    writer = _Writer(config, source, info, workers=2 if config.overlap else 0)
+    writer = _Writer(config, source, info, ContentDigests(frames, reference), workers=2 if config.overlap else 0)
     chain_seconds = 0.0
     try:
         results: Iterator[tuple[int, PairFlow]] = tracker.track(frames, reference=reference)
@@ -385,10 +468,11 @@ class _Writer:
     """Brings results to source resolution, computes the STMap and writes the EXR, on a pool
     of `workers` threads (0: in the calling thread), at most 2 * workers + 2 frames in flight."""
 
-    def __init__(self, config: TrackConfig, source: FrameSource, info: FrameInfo, workers: int):
+    def __init__(self, config: TrackConfig, source: FrameSource, info: FrameInfo, digests: ContentDigests, workers: int):
         self.config = config
         self.source = source
         self.info = info
+        self.digests = digests
         self.pool = ThreadPoolExecutor(workers, thread_name_prefix="mft-writer") if workers else None
         self.limit = 2 * workers + 1
         self.pending: list[Future] = []
@@ -398,10 +482,9 @@ class _Writer:
         self.seconds = 0.0
         self._lock = threading.Lock()
 
-    def _write(self, index: int, result: PairFlow) -> None:
+    def _write(self, index: int, result: PairFlow, info: FrameInfo) -> None:
         start = time.perf_counter()
-        number = int(self.source.frame_numbers[index])
-        info = replace(self.info, frame=number)
+        number = info.frame
         path = frame_path(self.config.out_dir, self.source.name, number)
         kept = self._finished(path, info) if self.config.resume else None
         frame = kept
@@ -418,7 +501,8 @@ class _Writer:
 
     def _finished(self, path: Path, info: FrameInfo) -> FlowFrame | None:
         """The frame already at `path` when it reads back complete and was written with `info`'s
-        settings (by an earlier, interrupted run of this job); None when it must be written."""
+        settings from the same frames (by an earlier, interrupted run of this job); None when it
+        must be written."""
         if not path.is_file():
             return None
         try:
@@ -429,14 +513,15 @@ class _Writer:
         return frame if size_matches and replace(frame.info, version=info.version) == info else None
 
     def submit(self, index: int, result: PairFlow) -> None:
-        """Queues one frame, first waiting while `limit` frames are in flight."""
+        """Queues one frame (in tracking order), first waiting while `limit` frames are in flight."""
+        info = replace(self.info, frame=int(self.source.frame_numbers[index]), content_digest=self.digests(index))
         if self.pool is None:
-            self._write(index, result)
+            self._write(index, result, info)
             self.pending.append(_finished())
             return
         if len(self.pending) >= self.limit:
             self.pending[0].exception()  # waits for the oldest; collect() pops it and re-raises
-        self.pending.append(self.pool.submit(self._write, index, result))
+        self.pending.append(self.pool.submit(self._write, index, result, info))
 
     def collect(self, wait: bool = False) -> Iterator[None]:
         """Yields once per frame finished since the last call; re-raises a writer's error."""

@@ -171,14 +171,16 @@ def fill_holes(
 def visibility(occlusion: torch.Tensor, threshold: float) -> torch.Tensor:
     """Splatting weight in [0, 1] of each source pixel from its occlusion probability.
 
-    MFT treats occlusion <= threshold as visible (RAFT 0.02, RoMa / DKM 0.95). The weight is 1
-    up to the threshold and falls linearly to 0 over the next min(threshold, 1 - threshold)
-    (RAFT: 0 at 0.04; RoMa: 0 at 1.0), so a hidden pixel landing on the same target pixel as
-    a visible one loses to it, and borderline pixels give soft edges.
+    MFT treats occlusion <= threshold as visible (RAFT 0.02, RoMa / DKM 0.95). The weight falls
+    linearly from 1 to 0 over a width w = min(threshold, 1 - threshold) centred on the
+    threshold, so it is exactly 1/2 there (RAFT: 1 up to 0.01, 0 from 0.03; RoMa: 1 up to
+    0.925, 0 from 0.975): an alpha cut at 1/2 agrees with MFT's own visible / hidden decision,
+    a hidden pixel landing on the same target pixel as a visible one loses to it, and
+    borderline pixels give soft edges.
     occlusion: (1, H, W) float in [0, 1]; returns (1, H, W) float32.
     """
     occlusion = occlusion.float()
     width = min(threshold, 1.0 - threshold)
     if width <= 0.0:
         return (occlusion <= threshold).float()
-    return ((threshold + width - occlusion) / width).clamp(0.0, 1.0)
+    return ((threshold + width / 2 - occlusion) / width).clamp(0.0, 1.0)

@@ -68,3 +68,16 @@ class PairEstimator(Estimator, Protocol):
     def pairs(self, sources: Sequence[tuple[int, np.ndarray]], target: tuple[int, np.ndarray]) -> list[PairFlow]: ...
 
     def reset(self) -> None: ...
+
+
+class RefiningEstimator(Estimator, Protocol):
+    """An estimator that can re-estimate a tracked result straight against the reference.
+
+    `reference` and `target` are (key, image) tuples as for PairEstimator; `result` is the
+    tracker's current reference -> target result (on the reference grid). Returns a PairFlow
+    reference -> target (flow, occlusion, sigma as any pair) estimated starting from
+    result.flow, so that large motions need no search and the estimate carries no drift.
+    Must be a pure function of its inputs (farm tasks recompute it).
+    """
+
+    def refine(self, reference: tuple[int, np.ndarray], target: tuple[int, np.ndarray], result: PairFlow) -> PairFlow: ...

@@ -12,12 +12,14 @@ import os
 import ssl
 import urllib.error
 import urllib.request
+import warnings
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from .errors import UsageError
+from .output.atomic import atomic_write
 
 if TYPE_CHECKING:
     import torch
@@ -117,7 +119,11 @@ def read_state_dict(path: Path) -> dict[str, "torch.Tensor"]:
     if not path.is_file():
         raise UsageError(f"the weights file {path} does not exist; check the path.")
     try:
-        loaded = torch.load(path, map_location="cpu", weights_only=True)
+        with warnings.catch_warnings():
+            # torch warns about pickle protocols before failing on a file that is no checkpoint;
+            # the failure is reported in one sentence below.
+            warnings.simplefilter("ignore")
+            loaded = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # any failure to unpickle means the same thing here: not a checkpoint
         raise UsageError(f"{path} cannot be read as a PyTorch checkpoint ({type(exc).__name__}); download it again.") from None
     if not isinstance(loaded, dict) or not all(isinstance(v, torch.Tensor) for v in loaded.values()):
@@ -169,20 +175,20 @@ def weights_path(name: str, weights_dir: Path | str | None = None, explicit: Pat
 def download(name: str, weights_dir: Path | str | None = None, timeout: float = 30.0) -> Path:
     """Fetch a published file into the first lookup folder, verify it, then move it into place.
 
-    The bytes go to NAME.part beside the target, which is removed on any failure (also on
-    Ctrl-C), so a file of the published name is always complete. Raises UsageError (one
-    sentence) when the name is unknown, the network is unreachable, the file is not the
-    published one or the folder cannot be written.
+    The bytes go to a temporary file beside the target (output.atomic), removed on any failure
+    (also on Ctrl-C), so a file of the published name is always complete. Raises UsageError
+    (one sentence) when the name is unknown, the folder is not one, the network is
+    unreachable, the file is not the published one or the folder cannot be written.
     """
     if name not in WEIGHT_FILES:
         raise UsageError(f"unknown weights file '{name}'; `mft-propagate weights list` shows the known ones.")
     spec = WEIGHT_FILES[name]
     target_dir = search_dirs(weights_dir)[0]
-    target = target_dir / name
-    partial = target_dir / (name + ".part")
-    try:
+    if target_dir.exists() and not target_dir.is_dir():
+        raise UsageError(f"{target_dir} is a file, not a folder; give --weights a folder to download {name} into.")
+
+    def fetch(partial: Path) -> None:
         try:
-            target_dir.mkdir(parents=True, exist_ok=True)
             digest = hashlib.sha256()
             with urllib.request.urlopen(spec.url, timeout=timeout) as response, open(partial, "wb") as out:
                 size = 0
@@ -191,15 +197,11 @@ def download(name: str, weights_dir: Path | str | None = None, timeout: float = 
                     out.write(chunk)
                     size += len(chunk)
                 promised = response.headers.get("Content-Length")
-            if promised is not None and size != int(promised):
-                raise UsageError(f"could not download {name} from {spec.url} (the connection ended after {size} of {promised} bytes); nothing was written.")
         except (urllib.error.URLError, http.client.HTTPException, ssl.SSLError, TimeoutError, ConnectionError) as exc:
             reason = getattr(exc, "reason", None) or exc
             raise UsageError(f"could not download {name} from {spec.url} ({reason}); nothing was written.") from None
-        except OSError as exc:
-            raise UsageError(f"could not write {target} ({exc.strerror or exc}); nothing was written.") from None
+        if promised is not None and size != int(promised):
+            raise UsageError(f"could not download {name} from {spec.url} (the connection ended after {size} of {promised} bytes); nothing was written.")
         _verify(name, partial, digest.hexdigest())
-        os.replace(partial, target)
-    finally:
-        partial.unlink(missing_ok=True)
-    return target
+
+    return atomic_write(target_dir / name, fetch)

@@ -5,6 +5,7 @@ import torch
 
 from mft_propagate.errors import UsageError
 from mft_propagate.estimators.registry import BACKENDS
+from mft_propagate.tracking.build import QUALITIES
 
 from .flows import FLOWS_TYPE, FlowSequence
 from .progress import Progress
@@ -29,6 +30,7 @@ class MFTTrack:
                 "strategy": (list(STRATEGIES), {"default": "mft", "tooltip": "mft: logarithmic frame gaps; direct: reference to each frame; chain: consecutive flows"}),
             },
             "optional": {
+                "quality": (list(QUALITIES), {"default": "standard", "tooltip": "the backend's preset: draft (fastest), standard, best (slowest)"}),
                 "occlusion_threshold": ("FLOAT", {"default": -1.0, "min": -1.0, "max": 1.0, "step": 0.01, "tooltip": "-1: the backend's published threshold"}),
                 "first_frame_number": ("INT", {"default": 0, "min": 0, "max": 10_000_000, "tooltip": "source frame number of the batch's first image (names the EXRs)"}),
             },
@@ -40,18 +42,32 @@ class MFTTrack:
     CATEGORY = "MFT"
     DESCRIPTION = "Dense long-term tracking (MFT) of every pixel of the reference frame."
 
-    def track(self, images, reference: int, backend: str, device: str, strategy: str, occlusion_threshold: float = -1.0, first_frame_number: int = 0):
-        from mft_propagate import MFT
-        from mft_propagate.estimators.registry import EstimatorOptions, build_estimator
-        from mft_propagate.estimators.registry import occlusion_threshold as published_threshold
-        from mft_propagate.tracking.mft import STRATEGIES
+    def track(
+        self,
+        images,
+        reference: int,
+        backend: str,
+        device: str,
+        strategy: str,
+        quality: str = "standard",
+        occlusion_threshold: float = -1.0,
+        first_frame_number: int = 0,
+    ):
+        from mft_propagate.estimators.registry import EstimatorOptions
+        from mft_propagate.tracking.build import TrackerSpec, build_tracker
 
         frames = image_to_frames(images)
         if not 0 <= reference < len(frames):
             raise UsageError(f"reference {reference} is outside the batch of {len(frames)} images; use 0 to {len(frames) - 1}.")
-        threshold = published_threshold(backend) if occlusion_threshold < 0 else float(occlusion_threshold)
-        estimator = build_estimator(backend, EstimatorOptions(device=device))
-        tracker = MFT(estimator, deltas=STRATEGIES[strategy], occlusion_threshold=threshold)
+        spec = TrackerSpec(
+            backend=backend,
+            quality=quality,
+            strategy=strategy,
+            occlusion_threshold=None if occlusion_threshold < 0 else float(occlusion_threshold),
+            options=EstimatorOptions(device=device),
+        )
+        tracker = build_tracker(spec)
+        threshold = tracker.occlusion_threshold
 
         n, (height, width) = len(frames), frames[0].shape[:2]
         flow = torch.zeros(n, 2, height, width)

@@ -67,6 +67,18 @@ def test_prefetcher_feeds_mft_the_same_results(threaded):
     assert sorted(inner.calls) == sorted(planned)
 
 
+def test_prefetcher_hands_refine_through_only_when_the_estimator_has_it():
+    class Refining(_Counting):
+        def refine(self, reference, target, result):
+            return result
+
+    frames = [np.zeros((4, 4, 3), np.uint8)] * 3
+    plan = schedule(3, 0, (1,))
+    inner = Refining()
+    assert PairPrefetcher(inner, frames, plan, threaded=False).refine == inner.refine
+    assert not hasattr(PairPrefetcher(_Counting(), frames, plan, threaded=False), "refine")
+
+
 def test_prefetcher_passes_estimator_errors_to_the_tracker():
     class Broken:
         def __call__(self, source, target):

@@ -104,8 +104,10 @@ def test_closing_fills_pits_and_keeps_edges() -> None:
     assert torch.equal(closed[..., 5:], torch.ones(1, 5, 5))  # nothing lost at the border
 
 
-def test_visibility_ramps_after_the_threshold() -> None:
-    occlusion = torch.tensor([[[0.0, 0.02, 0.03, 0.04, 0.5]]])
-    assert torch.allclose(visibility(occlusion, 0.02), torch.tensor([[[1.0, 1.0, 0.5, 0.0, 0.0]]]), atol=1e-6)
-    roma = torch.tensor([[[0.5, 0.95, 0.975, 1.0]]])
-    assert torch.allclose(visibility(roma, 0.95), torch.tensor([[[1.0, 1.0, 0.5, 0.0]]]), atol=1e-5)
+def test_visibility_ramps_across_the_threshold_and_is_one_half_there() -> None:
+    occlusion = torch.tensor([[[0.0, 0.01, 0.02, 0.025, 0.03, 0.5]]])
+    assert torch.allclose(visibility(occlusion, 0.02), torch.tensor([[[1.0, 1.0, 0.5, 0.25, 0.0, 0.0]]]), atol=1e-5)
+    roma = torch.tensor([[[0.5, 0.925, 0.95, 0.975, 1.0]]])
+    assert torch.allclose(visibility(roma, 0.95), torch.tensor([[[1.0, 1.0, 0.5, 0.0, 0.0]]]), atol=1e-5)
+    classical = torch.tensor([[[0.25, 0.5, 0.6, 0.75]]])
+    assert torch.allclose(visibility(classical, 0.5), torch.tensor([[[1.0, 0.5, 0.3, 0.0]]]), atol=1e-5)

@@ -1,6 +1,10 @@
 """Option values shared by several commands."""
 from __future__ import annotations
 
+import argparse
+from pathlib import Path
+from typing import Callable
+
 from ..errors import UsageError
 
 
@@ -13,3 +17,24 @@ def parse_size(text: str, option: str) -> tuple[int, int]:
     if width < 16 or height < 16:
         raise UsageError(f"{option} '{text}' is too small; use at least 16x16.")
     return height, width
+
+
+def path_argument(what: str) -> Callable[[str], Path]:
+    """An argparse type for a path option (`what`: '--out', 'the source'): an empty value
+    (`--out ""`, which would mean the current folder) is a UsageError."""
+
+    def convert(text: str) -> Path:
+        if not text.strip():
+            raise UsageError(f"{what} is empty; give a path (an empty one would mean the current folder).")
+        return Path(text)
+
+    return convert
+
+
+def add_compression_option(parser: argparse.ArgumentParser) -> None:
+    """--compression, listing exactly the EXR compressions the writer accepts."""
+    from ..output.exr import COMPRESSIONS
+
+    parser.add_argument(
+        "--compression", default="zip", choices=tuple(COMPRESSIONS), help="lossless EXR compression (default zip)"
+    )

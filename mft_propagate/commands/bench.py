@@ -78,5 +78,8 @@ def run(args: argparse.Namespace) -> int:
         compare_overlap=args.compare,
     )
     if args.json:
-        args.json.write_text(json.dumps(figures, indent=2))
+        from ..output.atomic import atomic_write
+
+        text = json.dumps(figures, indent=2)
+        atomic_write(args.json, lambda temporary: temporary.write_text(text))
     return 0

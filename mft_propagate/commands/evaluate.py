@@ -4,7 +4,6 @@ textures from the shipped example clip) or on TAP-Vid DAVIS (`--davis tapvid_dav
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 from ..errors import UsageError
@@ -120,14 +119,17 @@ def _scene_configs(args):
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
     from ..estimators.registry import EstimatorOptions
     from ..evaluation import runner, table
+    from ..output.folder import refuse_input_files
+    from .progress import FrameProgress
 
+    inputs = [path for path in (args.davis, args.texture_clip) if path is not None]
     for option, path in (("--csv", args.csv), ("--json", args.json), ("--plot", args.plot)):
         if path is not None and not path.parent.is_dir():
             raise UsageError(f"{option}: folder '{path.parent}' does not exist; create it or choose another path.")
+        if path is not None:
+            refuse_input_files([path], inputs, option)
     backends, strategies = _names(args.backends, "--backends"), _names(args.strategies, "--strategies")
     if args.davis is not None:
         from ..evaluation import davis
@@ -158,13 +160,8 @@ def run(args: argparse.Namespace) -> int:
         rows += runner.ensemble_rows(
             ensembles, _names(args.ensemble_strategies, "--ensemble-strategies"), options, args.occluded_above, args.quality
         )
-    with tqdm(total=count * len(rows), desc="eval", unit="run", file=sys.stderr) as bar:
-
-        def step(label: str) -> None:
-            bar.set_postfix_str(label)
-            bar.update(1)
-
-        results = runner.run_rows(rows, videos, args.query_mode, progress=step)
+    with FrameProgress("eval", unit="run", total=count * len(rows)) as progress:
+        results = runner.run_rows(rows, videos, args.query_mode, progress=lambda label: progress.step(label=label))
     print(table.format_table(results, title, args.visibility))
     settings = {"dataset": dataset, "title": title, "query_mode": args.query_mode}
     if args.csv:

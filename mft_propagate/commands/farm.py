@@ -3,12 +3,12 @@ them) and `farm-plan` (the task list for OpenCue, Deadline, Tractor; see docs/fa
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
 
 from ..errors import UsageError
+from .arguments import add_compression_option, path_argument
 from .track import add_tracking_options, config_from_args
 
 TARGETS_HELP = "target frames A..B whose pairs to compute (source numbers; their earlier frames may lie outside); default all"
@@ -22,7 +22,7 @@ def register(subparsers) -> None:
         "Independent per frame: run it for any ranges, in any order, at the same time, then `chain`.",
     )
     add_tracking_options(pairs, frames_help=TARGETS_HELP)
-    pairs.add_argument("--cache", type=Path, required=True, metavar="DIR", help="the pair cache folder (created when missing)")
+    pairs.add_argument("--cache", type=path_argument("--cache"), required=True, metavar="DIR", help="the pair cache folder (created when missing)")
     pairs.add_argument("--workers", type=int, metavar="N", help="run on a local Dask cluster of N worker processes")
     pairs.add_argument("--scheduler", metavar="ADDRESS", help="run on the Dask cluster of this scheduler (e.g. tcp://host:8786)")
     pairs.add_argument("--chunk", type=int, default=4, metavar="K", help="target frames per Dask task (default 4)")
@@ -35,11 +35,11 @@ def register(subparsers) -> None:
         "exactly as the single-process run writes them.",
     )
     add_tracking_options(chain)
-    chain.add_argument("--cache", type=Path, required=True, metavar="DIR", help="the pair cache the pairs stage filled")
-    chain.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder for the EXR sequence")
+    chain.add_argument("--cache", type=path_argument("--cache"), required=True, metavar="DIR", help="the pair cache the pairs stage filled")
+    chain.add_argument("--out", type=path_argument("--out"), required=True, metavar="DIR", help="output folder for the EXR sequence")
     chain.add_argument("--overwrite", action="store_true", help="replace output files that already exist")
     chain.add_argument("--resume", action="store_true", help="keep the EXRs that are already complete (a retried task)")
-    chain.add_argument("--compression", default="zip", help="EXR compression: zip (default), zips, piz, none, ...")
+    add_compression_option(chain)
     chain.set_defaults(run=run_chain)
 
     plan = subparsers.add_parser(
@@ -50,33 +50,30 @@ def register(subparsers) -> None:
     )
     add_tracking_options(plan)
     plan.add_argument("--chunk", type=int, required=True, metavar="K", help="target frames per pair task")
-    plan.add_argument("--out", type=Path, metavar="DIR", help="output folder of the chain task (default ./<name>_flows)")
-    plan.add_argument("--cache", type=Path, metavar="DIR", help="pair cache folder, visible to every task (default OUT/.mft-pairs)")
-    plan.add_argument("--compression", default="zip", help="EXR compression of the chain task")
-    plan.add_argument("--json", type=Path, metavar="FILE", help="write the plan as JSON to FILE instead of printing it")
+    plan.add_argument("--out", type=path_argument("--out"), metavar="DIR", help="output folder of the chain task (default ./<name>_flows)")
+    plan.add_argument("--cache", type=path_argument("--cache"), metavar="DIR", help="pair cache folder, visible to every task (default OUT/.mft-pairs)")
+    add_compression_option(plan)
+    plan.add_argument("--json", type=path_argument("--json"), metavar="FILE", help="write the plan as JSON to FILE instead of printing it")
     plan.set_defaults(run=run_plan)
-
-
-def _bar(total: int, unit: str, desc: str):
-    from tqdm import tqdm
-
-    return tqdm(total=total, unit=unit, desc=desc, file=sys.stderr, dynamic_ncols=True)
 
 
 def run_pairs(args: argparse.Namespace) -> int:
     from ..farm.stages import compute_pairs, target_frames
+    from .progress import FrameProgress
 
     config = config_from_args(args)
     start = time.perf_counter()
     total = len(target_frames(config, config.frames))
     if args.workers is None and args.scheduler is None:
-        with _bar(total, "frame", "pairs") as bar:
-            counts = compute_pairs(config, args.cache, config.frames, progress=bar.update)
+        with FrameProgress("pairs", total=total) as progress:
+            counts = compute_pairs(config, args.cache, config.frames, progress=progress.step)
     else:
         from ..farm.distributed import compute_pairs_distributed, dask_client
 
-        with dask_client(args.workers, args.scheduler) as client, _bar(total, "frame", "pairs") as bar:
-            counts = compute_pairs_distributed(config, args.cache, client, config.frames, args.chunk, progress=bar.update)
+        with dask_client(args.workers, args.scheduler) as client, FrameProgress("pairs", total=total) as progress:
+            counts = compute_pairs_distributed(config, args.cache, client, config.frames, args.chunk, progress=progress.step)
+    if counts.warning():
+        print(f"mft-propagate: warning: {counts.warning()}", file=sys.stderr)
     print(
         f"pairs of {total} target frames in {args.cache}: {counts.computed} computed, {counts.reused} reused, "
         f"in {time.perf_counter() - start:.1f} s"
@@ -100,7 +97,8 @@ def run_chain(args: argparse.Namespace) -> int:
 
 def _forwarded_options(args: argparse.Namespace) -> list[str]:
     """The tracking options given on this command line, as arguments for the farm tasks
-    (paths absolute); --ref and --frames are placed by the plan itself."""
+    (paths absolute, a repeated option once per value); --ref and --frames are placed by the
+    plan itself."""
     probe = argparse.ArgumentParser(add_help=False)
     add_tracking_options(probe)
     tokens: list[str] = []
@@ -110,7 +108,8 @@ def _forwarded_options(args: argparse.Namespace) -> list[str]:
         value = getattr(args, action.dest)
         if value is None or value == action.default:
             continue
-        tokens += [action.option_strings[0], str(Path(value).resolve()) if isinstance(value, Path) else str(value)]
+        for item in value if isinstance(action, argparse._AppendAction) else [value]:
+            tokens += [action.option_strings[0], str(Path(item).resolve()) if isinstance(item, Path) else str(item)]
     return tokens
 
 
@@ -118,6 +117,8 @@ def run_plan(args: argparse.Namespace) -> int:
     from ..farm.plan import make_plan
     from ..farm.stages import default_cache, target_frames
     from ..frames import open_source
+    from ..output.atomic import atomic_write
+    from ..output.folder import refuse_input_files
 
     if args.chunk < 1:
         raise UsageError(f"--chunk {args.chunk} is not a frame count; use 1 or more target frames per pair task.")
@@ -143,12 +144,8 @@ def run_plan(args: argparse.Namespace) -> int:
     if args.json is None:
         sys.stdout.write(plan.to_shell())
         return 0
-    temporary = args.json.with_name(f".{args.json.name}.{os.getpid()}.tmp")
-    try:
-        temporary.write_text(plan.to_json_text())
-        os.replace(temporary, args.json)
-    except OSError as exc:
-        temporary.unlink(missing_ok=True)
-        raise UsageError(f"cannot write {args.json}: {exc.strerror or exc}; choose another --json file.") from None
+    refuse_input_files([args.json], open_source(args.source, start_number=args.start_number).files, "--json")
+    text = plan.to_json_text()
+    atomic_write(args.json, lambda temporary: temporary.write_text(text))
     print(f"wrote {len(plan.tasks)} tasks ({len(plan.tasks) - 1} pair tasks and the chain task) to {args.json}")
     return 0

@@ -25,8 +25,10 @@ def describe(path: Path) -> str:
     import numpy as np
     import OpenImageIO as oiio
 
-    from ..errors import UsageError
+    from ..errors import UsageError, one_line
 
+    if path.is_dir():
+        raise UsageError(f"{path} is a folder; pass the .exr files in it, e.g. {path / '*.exr'}.")
     if not path.is_file():
         raise UsageError(f"{path} does not exist.")
     image = oiio.ImageInput.open(str(path))
@@ -39,7 +41,7 @@ def describe(path: Path) -> str:
         spec = image.spec()
         pixels = image.read_image(0, 0, 0, spec.nchannels, "float")
         if pixels is None:
-            raise UsageError(f"{path} is damaged: its pixels cannot be read ({image.geterror().strip()}).")
+            raise UsageError(f"{path} is damaged: its pixels cannot be read ({one_line(image.geterror())}).")
         parts = 1
         while image.seek_subimage(parts, 0):
             parts += 1

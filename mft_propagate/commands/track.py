@@ -3,9 +3,11 @@ from __future__ import annotations
 
 import argparse
 import re
+import sys
 from pathlib import Path
 
 from ..errors import UsageError
+from .arguments import add_compression_option, path_argument
 
 
 def parse_frame_range(text: str) -> tuple[int, int]:
@@ -41,7 +43,9 @@ def parse_backend_options(items: list[str]) -> dict:
 
 def add_tracking_options(parser: argparse.ArgumentParser, frames_help: str = "track only source frames A..B (inclusive)") -> None:
     """The options shared by every command that runs the tracker (track, farm stages)."""
-    parser.add_argument("source", type=Path, help="a video file, an image sequence (shot.%%04d.exr, shot.####.png) or a folder of frames")
+    parser.add_argument(
+        "source", type=path_argument("the source"), help="a video file, an image sequence (shot.%%04d.exr, shot.####.png) or a folder of frames"
+    )
     parser.add_argument("--ref", type=int, default=0, metavar="N", help="reference frame number (video: 0-based); default 0")
     parser.add_argument("--backend", default="classical", help="classical (default, no weights), classical-wide, raft, roma, dkm, ensemble")
     parser.add_argument(
@@ -80,16 +84,16 @@ def register(subparsers) -> None:
         description="Track every pixel of the reference frame through the shot (MFT) and write OUT/<name>.<frame>.exr per frame.",
     )
     add_tracking_options(parser)
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder for the EXR sequence")
+    parser.add_argument("--out", type=path_argument("--out"), required=True, metavar="DIR", help="output folder for the EXR sequence")
     parser.add_argument("--overwrite", action="store_true", help="replace output files that already exist")
     parser.add_argument("--no-overlap", dest="overlap", action="store_false", help="run decoding, estimation, chaining and writing one after another")
-    parser.add_argument("--compression", default="zip", help="EXR compression: zip (default), zips, piz, dwaa, none, ...")
+    add_compression_option(parser)
     parser.add_argument(
         "--resume",
         action="store_true",
-        help="finish an interrupted run: keep frames whose EXR is complete, reuse the pairs kept in the pair cache",
+        help="finish an interrupted run: keep frames whose EXR is complete and made with the same settings, reuse the pairs kept in the pair cache",
     )
-    parser.add_argument("--cache", type=Path, metavar="DIR", help="pair cache folder (default with --resume: OUT/.mft-pairs)")
+    parser.add_argument("--cache", type=path_argument("--cache"), metavar="DIR", help="pair cache folder (default with --resume: OUT/.mft-pairs)")
     parser.set_defaults(run=run)
 
 
@@ -134,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
             summary, counts = run_cached(config, args.cache or default_cache(config.out_dir), progress=progress)
         else:
             summary = run_track(config, progress=progress)
+    if counts is not None and counts.warning():
+        print(f"mft-propagate: warning: {counts.warning()}", file=sys.stderr)
     stages = ", ".join(f"{name} {seconds:.1f} s" for name, seconds in summary.stage_seconds.items())
     print(
         f"wrote {summary.frames_written} frames to {summary.out_dir} in {summary.elapsed:.1f} s "

@@ -6,6 +6,8 @@ import sys
 import warnings
 from pathlib import Path
 
+from .arguments import path_argument
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -17,9 +19,9 @@ def register(subparsers) -> None:
     )
     parser.add_argument("flows", type=Path, metavar="FLOWS_DIR", help="folder with the per-frame flow EXRs of one shot")
     parser.add_argument("--paint", type=Path, required=True, metavar="PAINT", help="RGBA paint layer, single-channel mask, or RGB texture (with --matte); PNG, TIFF or EXR at the shot's size")
-    parser.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder for the warped frames")
+    parser.add_argument("--out", type=path_argument("--out"), required=True, metavar="DIR", help="output folder for the warped frames")
     parser.add_argument("--plate", type=Path, metavar="SOURCE", help="the shot (video or image sequence): also write the edit composited over it")
-    parser.add_argument("--preview", type=Path, metavar="MOVIE.mp4", help="also write an H.264 preview movie")
+    parser.add_argument("--preview", type=path_argument("--preview"), metavar="MOVIE.mp4", help="also write an H.264 preview movie")
     parser.add_argument("--mode", default="flow", choices=("flow", "stmap"), help="flow: splat along the flows (default); stmap: look up through the STMap layer like a compositor")
     parser.add_argument("--alpha", default="auto", choices=("auto", "straight", "premultiplied"), help="the paint's alpha convention; auto: the file format's (PNG straight, EXR premultiplied)")
     parser.add_argument("--matte", type=Path, metavar="MATTE", help="separate matte (alpha) for an RGB texture")

@@ -5,15 +5,11 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-import OpenEXR
-
 from ..errors import UsageError
-from ..output.exr import PREFIX, frame_path, read_frame
+from ..output.exr import PREFIX, first_difference, frame_path, read_frame, read_header
 from ..output.frame import FlowFrame
 
 _NAME = re.compile(r"^(?P<name>[^.].*)\.(?P<frame>\d+)\.exr$")
-# Attributes that are the same in every file of one tracking run.
-_SHOT_KEYS = ("referenceFrame", "backend", "source", "occlusionThreshold")
 
 
 @dataclass
@@ -40,8 +36,9 @@ class FlowsFolder:
         """Scan and check a flows folder (headers only).
 
         Raises UsageError when the folder is missing or holds no flows, holds several shots,
-        misses frames inside its range or the reference frame, or when a file's attributes or
-        size disagree with the others' (a file from another run or shot).
+        misses frames inside its range or the reference frame, when a file is truncated, or
+        when a file's attributes or size disagree with the others' (a file from another run
+        or shot).
         """
         folder = Path(folder)
         if not folder.is_dir():
@@ -66,40 +63,38 @@ class FlowsFolder:
                 "re-run the tracker for them (e.g. with --resume)."
             )
 
-        first = _header(files[numbers[0]])
-        shot = {key: first[key] for key in _SHOT_KEYS}
+        first, size = read_header(files[numbers[0]])
         for number in numbers:
             path = files[number]
-            header = first if number == numbers[0] else _header(path)
-            if header["frame"] != number:
-                raise UsageError(f"{path} says it holds frame {header['frame']}, not {number}; the file was renamed or copied from elsewhere.")
-            for key in _SHOT_KEYS:
-                if header[key] != shot[key]:
-                    raise UsageError(
-                        f"{path} comes from another tracking run ({PREFIX}{key} is {header[key]!r}, "
-                        f"not {shot[key]!r} as in {files[numbers[0]].name}); keep one run per folder."
-                    )
-            if header["size"] != first["size"]:
+            header, header_size = (first, size) if number == numbers[0] else read_header(path)
+            if header.frame != number:
+                raise UsageError(f"{path} says it holds frame {header.frame}, not {number}; the file was renamed or copied from elsewhere.")
+            difference = first_difference(header, first)
+            if difference is not None:
+                key, theirs, ours = difference
                 raise UsageError(
-                    f"{path} is {_size(header['size'])} but {files[numbers[0]].name} is {_size(first['size'])}; "
-                    "the folder mixes shots."
+                    f"{path} comes from another tracking run ({PREFIX}{key} is {theirs!r}, "
+                    f"not {ours!r} as in {files[numbers[0]].name}); keep one run per folder."
                 )
-        reference = int(shot["referenceFrame"])
-        if reference not in files:
+            if header_size != size:
+                raise UsageError(
+                    f"{path} is {_size(header_size)} but {files[numbers[0]].name} is {_size(size)}; the folder mixes shots."
+                )
+        if first.reference_frame not in files:
             raise UsageError(
-                f"{folder} lacks the reference frame {reference} of {name} (it has {numbers[0]}-{numbers[-1]}); "
+                f"{folder} lacks the reference frame {first.reference_frame} of {name} (it has {numbers[0]}-{numbers[-1]}); "
                 "keep the whole tracked range together."
             )
         return cls(
             folder=folder,
             name=name,
             frame_numbers=numbers,
-            reference_frame=reference,
-            backend=str(shot["backend"]),
-            source=str(shot["source"]),
-            occlusion_threshold=float(shot["occlusionThreshold"]),
-            height=first["size"][0],
-            width=first["size"][1],
+            reference_frame=first.reference_frame,
+            backend=first.backend,
+            source=first.source,
+            occlusion_threshold=first.occlusion_threshold,
+            height=size[0],
+            width=size[1],
         )
 
     def __len__(self) -> int:
@@ -111,22 +106,6 @@ class FlowsFolder:
     def read(self, frame_number: int) -> FlowFrame:
         """The frame's flows, STMap and header (float32 CPU tensors)."""
         return read_frame(self.path(frame_number))
-
-
-def _header(path: Path) -> dict:
-    """The attributes a flows file must agree on, and its (height, width)."""
-    try:
-        header = OpenEXR.File(str(path), header_only=True).header()
-    except RuntimeError:
-        raise UsageError(f"{path} is not a readable OpenEXR file (it may be truncated); re-run the tracker for it.") from None
-    values = {}
-    for key in ("frame", *_SHOT_KEYS):
-        if PREFIX + key not in header:
-            raise UsageError(f"{path} has no {PREFIX}{key} attribute; it was not written by mft-propagate.")
-        values[key] = header[PREFIX + key]
-    low, high = header["dataWindow"]
-    values["size"] = (int(high[1] - low[1] + 1), int(high[0] - low[0] + 1))
-    return values
 
 
 def _size(size: tuple[int, int]) -> str:

@@ -5,15 +5,14 @@ its; each file is written in its own format's convention so compositors read it 
 """
 from __future__ import annotations
 
-import contextlib
-import os
 from pathlib import Path
 
 import numpy as np
 import OpenImageIO as oiio
 import torch
 
-from ..errors import UsageError
+from ..errors import one_line
+from ..output.atomic import atomic_write
 from .composite import to_uint8, unpremultiply
 
 FORMATS = ("exr", "png")
@@ -45,8 +44,8 @@ def write_rgb(path: Path, rgb: torch.Tensor) -> None:
 
 
 def _write(path: Path, pixels: np.ndarray, channels: tuple[str, ...], pixel_type, associated: bool) -> None:
-    """Write through a temporary name in the same folder, then rename: a file that exists is
-    complete. OSError -> UsageError naming the file."""
+    """Write atomically (output.atomic): a file that exists is complete; a failure is a
+    UsageError naming the file."""
     height, width = pixels.shape[:2]
     spec = oiio.ImageSpec(width, height, len(channels), pixel_type)
     spec.channelnames = channels
@@ -57,19 +56,15 @@ def _write(path: Path, pixels: np.ndarray, channels: tuple[str, ...], pixel_type
     if not associated:
         # The pixels are already straight: without this OpenImageIO would unpremultiply again.
         spec.attribute("oiio:UnassociatedAlpha", 1)
-    temporary = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        out = oiio.ImageOutput.create(str(temporary))
+
+    def write(temporary: Path) -> None:
+        out = oiio.ImageOutput.create(path.suffix.lstrip(".").lower())  # by format: the temporary name has no extension
         if out is None or not out.open(str(temporary), spec):
-            raise OSError(oiio.geterror().strip() or "cannot open for writing")
+            raise OSError(one_line(oiio.geterror()) if out is None else one_line(out.geterror()))
         ok = out.write_image(np.ascontiguousarray(pixels))
         message = out.geterror()
         out.close()
         if not ok:
-            raise OSError(message.strip() or "write failed")
-        os.replace(temporary, path)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            temporary.unlink(missing_ok=True)
-        raise UsageError(f"could not write {path} ({exc.strerror or exc}); check the folder and free disk space.") from None
+            raise OSError(one_line(message))
+
+    atomic_write(path, write)

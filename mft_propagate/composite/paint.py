@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from ..errors import UsageError
+from ..errors import UsageError, one_line
+from ..integrity import incompleteness
 
 ALPHA_MODES = ("auto", "straight", "premultiplied")
 
@@ -103,18 +104,24 @@ def _read(path: Path) -> tuple[np.ndarray, list[str], int | None, bool, float | 
     integer full-scale value or None for float files)."""
     if not path.is_file():
         raise UsageError(f"the paint file {path} does not exist; check the path.")
+    try:
+        reason = incompleteness(path)
+    except OSError as exc:
+        raise UsageError(f"cannot read {path} ({exc.strerror or exc}); check its permissions.") from None
+    if reason is not None:  # refused before libpng prints its own complaints
+        raise UsageError(f"cannot decode the pixels of {path}: the file is truncated ({reason}); re-export it.")
     config = oiio.ImageSpec()
     config.attribute("oiio:UnassociatedAlpha", 1)
     image = oiio.ImageInput.open(str(path), config)
     if image is None:
-        raise UsageError(f"cannot read {path} as an image ({oiio.geterror().strip() or 'unknown format'}); use PNG, TIFF or EXR.")
+        raise UsageError(f"cannot read {path} as an image ({one_line(oiio.geterror(), 'unknown format')}); use PNG, TIFF or EXR.")
     try:
         spec = image.spec()
         pixels = image.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
     finally:
         image.close()
     if pixels is None or pixels.ndim != 3:
-        raise UsageError(f"cannot decode the pixels of {path} ({oiio.geterror().strip() or 'truncated file'}); re-export it.")
+        raise UsageError(f"cannot decode the pixels of {path} ({one_line(oiio.geterror())}); re-export it.")
     names = list(spec.channelnames)
     alpha_index = spec.alpha_channel if 0 <= spec.alpha_channel < spec.nchannels else None
     if alpha_index is None and "A" in names:

@@ -1,7 +1,6 @@
 """A quick-look H.264 movie of the warped edit, written through PyAV."""
 from __future__ import annotations
 
-import os
 from fractions import Fraction
 from pathlib import Path
 
@@ -9,26 +8,26 @@ import av
 import numpy as np
 
 from ..errors import UsageError
+from ..output.atomic import AtomicFile
 
 
 class PreviewWriter:
     """Encodes (H, W, 3) uint8 RGB frames to an H.264 MP4 (yuv420p, so any player shows it).
 
-    The movie is written under a temporary name in the same folder and renamed by `close()`;
+    The movie is written under a temporary name in the same folder (output.atomic) and renamed by `close()`;
     an interrupted run leaves no file that looks complete. yuv420p needs even sizes, so an odd
     last row / column is repeated. Use as a context manager; an exception discards the file.
     """
 
     def __init__(self, path: Path | str, width: int, height: int, fps: float | Fraction | None = None, crf: int = 20):
         self.path = Path(path)
-        self._temporary = self.path.with_name(f".{self.path.stem}.tmp{self.path.suffix or '.mp4'}")
+        self._file = AtomicFile(self.path)
         self._size = (height, width)
         rate = Fraction(fps).limit_denominator(1001) if fps else Fraction(25)
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._container = av.open(str(self._temporary), mode="w", format="mp4")
+            self._container = av.open(str(self._file.temporary), mode="w", format="mp4")
         except OSError as exc:
-            raise UsageError(f"cannot write the preview {self.path} ({exc.strerror or exc}); check the folder.") from None
+            raise UsageError(f"cannot write the preview {self.path}: {exc.strerror or exc}; check the folder.") from None
         self._stream = self._container.add_stream("libx264", rate=rate)
         self._stream.width = width + width % 2
         self._stream.height = height + height % 2
@@ -48,16 +47,15 @@ class PreviewWriter:
         try:
             self._container.mux(self._stream.encode(None))
             self._container.close()
-            os.replace(self._temporary, self.path)
         except OSError as exc:
-            self._temporary.unlink(missing_ok=True)
-            raise UsageError(f"cannot write the preview {self.path} ({exc.strerror or exc}); check free disk space.") from None
-        return self.path
+            self._file.discard()
+            raise UsageError(f"cannot write the preview {self.path}: {exc.strerror or exc}; check free disk space.") from None
+        return self._file.commit()
 
     def discard(self) -> None:
         """Abandon the movie: nothing is left at `path` or under the temporary name."""
         self._container.close()
-        self._temporary.unlink(missing_ok=True)
+        self._file.discard()
 
     def __enter__(self) -> "PreviewWriter":
         return self

@@ -11,6 +11,7 @@ import torch
 
 from ..device import resolve_device
 from ..errors import UsageError
+from ..output.folder import refuse_input_files, refuse_input_folder
 from ..output.stmap import stmap_to_pixels
 from .composite import over, to_uint8
 from .flows import FlowsFolder
@@ -103,6 +104,10 @@ def warp_shot(
     out_dir = Path(out_dir)
     if out_dir.resolve() == flows.folder.resolve():
         raise UsageError(f"--out {out_dir} is the flows folder; write the warped frames to another folder.")
+    inputs = [paint.path, *([options.matte] if options.matte else []), *(plate_frames.files if plate_frames is not None else [])]
+    refuse_input_folder(out_dir, inputs)
+    if preview is not None:
+        refuse_input_files([preview], inputs + [flows.path(n) for n in flows.frame_numbers], "--preview")
     stem = paint.path.stem
     edits = [image_path(out_dir, stem, n, options.format) for n in flows.frame_numbers]
     composites = [image_path(out_dir, f"{stem}_over", n, options.format) for n in flows.frame_numbers] if plate_frames is not None else []

@@ -48,6 +48,9 @@ OCCLUSION_THRESHOLD = 0.5
 # where every chain is occluded: MFT takes the most certain one there, not the direct flow.
 FALLBACK = "lowest-sigma"
 
+# ClassicalEstimator.refine: each frame's result re-estimated straight from the reference.
+REFINES = True
+
 # --quality presets (settings by name; 'standard' is ClassicalConfig's defaults): draft runs
 # DIS one pyramid level coarser (a patch every 6 working pixels instead of 3, ~4x cheaper),
 # best estimates on a grid twice as large (1280 px: 720p at its own resolution).
@@ -101,7 +104,7 @@ class ClassicalConfig:
     fb_relative: float = 0.05
     sharpness: float = 6.0
     photometric_tolerance: float = 0.6
-    sigma_floor: float = 0.5
+    sigma_floor: float = 0.1
     sigma_fb: float = 1.0
     sigma_photometric: float = 0.5
     window: int = 7
@@ -149,6 +152,16 @@ class ClassicalEstimator:
             self.config.finest_scale,
         )
         self._frames: FrameCache[_Frame] = FrameCache(self._prepare)
+        # refine() runs in the tracker's thread while pairs() may run in a prefetching one: it
+        # has its own DIS and frame cache (the reference stays in it, used every frame).
+        self._refine_flow = DenseFlow(
+            PRESETS[self.config.preset],
+            self.config.variational_iterations,
+            self.config.patch_stride,
+            self.config.descent_iterations,
+            self.config.finest_scale,
+        )
+        self._refine_frames: FrameCache[_Frame] = FrameCache(self._prepare, capacity=4)
         self._grids: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 
     def __call__(self, source: np.ndarray, target: np.ndarray) -> PairFlow:
@@ -159,8 +172,19 @@ class ClassicalEstimator:
         prepared = self._frames.get(*target)
         return [self._pair(self._frames.get(*source), prepared) for source in sources]
 
+    def refine(self, reference: tuple[int, np.ndarray], target: tuple[int, np.ndarray], result: PairFlow) -> PairFlow:
+        """The pair reference -> target estimated from the tracked result.flow ((2, H, W) on the
+        reference grid, pixels, x first) instead of from zero, with occlusion and sigma as for
+        any pair (RefiningEstimator)."""
+        source, destination = self._refine_frames.get(*reference), self._refine_frames.get(*target)
+        h, w = source.grey.shape
+        start = resize_to(np.ascontiguousarray(result.flow.detach().cpu().numpy().transpose(1, 2, 0)), (h, w))
+        start *= np.array([w / source.size[1], h / source.size[0]], np.float32)
+        return self._pair(source, destination, self._refine_flow, start)
+
     def reset(self) -> None:
         self._frames.clear()
+        self._refine_frames.clear()
 
     def _prepare(self, image: np.ndarray) -> _Frame:
         if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
@@ -181,13 +205,17 @@ class ClassicalEstimator:
             self._grids[shape] = pixel_grid(*shape)
         return self._grids[shape]
 
-    def _pair(self, source: _Frame, target: _Frame) -> PairFlow:
+    def _pair(self, source: _Frame, target: _Frame, dis: DenseFlow | None = None, start: np.ndarray | None = None) -> PairFlow:
+        """The pair source -> target by `dis` (default the pairs' own), from the working-grid
+        flow `start` when given (the backward flow then starts from its inverse)."""
         if source.size != target.size:
             raise ValueError(f"source {source.size} and target {target.size} differ in size")
         c = self.config
-        forward = self._flow(source.grey, target.grey)
-        backward = self._flow(target.grey, source.grey)
+        dis = dis or self._flow
         grid = self._grid(source.grey.shape)
+        forward = dis(source.grey, target.grey, start)
+        # q - f(q) is where target pixel q came from when the flow is smooth: -f there inverts f.
+        backward = dis(target.grey, source.grey, None if start is None else -sample_at(forward, -forward, grid))
         # Internal pixels per input pixel (the same on both axes up to rounding).
         shrink = source.grey.shape[1] / source.size[1]
 
@@ -198,7 +226,7 @@ class ClassicalEstimator:
         # Mismatch relative to the local contrast: comparable between fur and grass.
         relative = cv2.blur(mismatch, (5, 5)) / source.contrast
         # Evidence adds up: a link half-failing both checks is as suspect as one failing either.
-        ratio = fb_error / tolerance + relative / c.photometric_tolerance
+        ratio = cv2.blur(fb_error / tolerance, (5, 5)) + relative / c.photometric_tolerance
         occlusion = 1.0 / (1.0 + np.exp(-c.sharpness * (ratio - 1.0)))
         occlusion[outside(forward, grid)] = 1.0
 

@@ -28,7 +28,9 @@ class DenseFlow:
     so one object would give the same pair different flows depending on what it computed
     before; the preset's scale is restored before every call, so that every pair (and every
     farm task computing it) gets the same result.
-    Call with two (H, W) uint8 grey images; returns (H, W, 2) float32, pixels, x first.
+    Call with two (H, W) uint8 grey images, and optionally an initial (H, W, 2) float32 flow
+    to start from (DIS then refines it through its whole pyramid instead of starting at zero);
+    returns (H, W, 2) float32, pixels, x first.
     """
 
     def __init__(
@@ -50,9 +52,10 @@ class DenseFlow:
             self._dis.setGradientDescentIterations(descent_iterations)
         self._finest_scale = self._dis.getFinestScale()
 
-    def __call__(self, source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    def __call__(self, source: np.ndarray, target: np.ndarray, initial: np.ndarray | None = None) -> np.ndarray:
         self._dis.setFinestScale(self._finest_scale)
-        return self._dis.calc(source, target, None)
+        start = None if initial is None else np.array(initial, dtype=np.float32, order="C")  # DIS writes into it
+        return self._dis.calc(source, target, start)
 
 
 def config_from_extra(config_type: type[C], extra: dict[str, Any], backend: str) -> C:
@@ -82,9 +85,12 @@ def config_from_extra(config_type: type[C], extra: dict[str, Any], backend: str)
 
 def working_size(height: int, width: int, max_side: int) -> tuple[int, int]:
     """(h, w) of the internal grid: the input shrunk so that its longer side is <= max_side
-    (never enlarged)."""
+    (never enlarged). UsageError below 16 pixels a side, where DIS fails or even crashes."""
     scale = min(1.0, max_side / max(height, width))
-    return max(1, round(height * scale)), max(1, round(width * scale))
+    size = max(1, round(height * scale)), max(1, round(width * scale))
+    if min(size) < 16:
+        raise UsageError(f"frames of {width}x{height} shrink to {size[1]}x{size[0]} on the working grid (longest side {max_side}), too thin for optical flow; crop them or raise --scale.")
+    return size
 
 
 def scaled_side(max_side: int, scale: float) -> int:

@@ -33,7 +33,8 @@ class EstimatorOptions:
 # name -> module; each module defines `build(options: EstimatorOptions) -> Estimator`,
 # `OCCLUSION_THRESHOLD: float` (the published threshold for MFT with that backend) and
 # `QUALITY: dict` (quality name -> that preset's settings; 'standard' is the backend's defaults),
-# and may define `FALLBACK` (MFT's choice where every candidate is occluded; default 'first').
+# and may define `FALLBACK` (MFT's choice where every candidate is occluded; default 'first')
+# and `REFINES = True` when its estimator has `refine` (types.RefiningEstimator).
 BACKENDS: dict[str, str] = {
     "classical": "mft_propagate.estimators.classical",
     "classical-wide": "mft_propagate.estimators.classical_wide",
@@ -71,3 +72,9 @@ def tracker_fallback(name: str) -> str:
     """MFT's rule for pixels whose candidates are all occluded with this backend (MFT.fallback):
     'first' as published, unless the backend's sigma is calibrated to rank chains there."""
     return str(getattr(_module(name), "FALLBACK", "first"))
+
+
+def backend_refines(name: str) -> bool:
+    """Whether the backend's estimator refines tracked results against the reference
+    (RefiningEstimator), known without building it (and so without its weights)."""
+    return bool(getattr(_module(name), "REFINES", False))

@@ -11,7 +11,6 @@ put pixel centres at integer coordinates, so a TAP-Vid raster point p is p - 0.5
 """
 from __future__ import annotations
 
-import pickle
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,6 +19,7 @@ import cv2
 import numpy as np
 
 from ..errors import UsageError
+from .data_pickle import ForbiddenObject, load_data
 from .tapvid import QUERY_MODES
 
 TRACKING_SIZE = (512, 512)  # (height, width) the video is tracked at, as in MFT and the paper
@@ -64,7 +64,11 @@ def load_tapvid_davis(path: Path) -> dict[str, dict[str, np.ndarray]]:
         raise UsageError(f"TAP-Vid file '{path}' does not exist; pass the path of tapvid_davis.pkl.")
     try:
         with open(path, "rb") as handle:
-            data = pickle.load(handle)
+            data = load_data(handle)
+    except ForbiddenObject as exc:
+        raise UsageError(
+            f"'{path}' holds {exc.name}, which a TAP-Vid file never does, so it was not loaded; pass the official tapvid_davis.pkl."
+        ) from None
     except Exception as exc:  # any unpickling failure means the file is not what the user thinks
         raise UsageError(f"'{path}' is not a readable pickle ({exc}); pass the official tapvid_davis.pkl.") from exc
     if not isinstance(data, dict) or not data:

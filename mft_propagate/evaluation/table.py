@@ -6,12 +6,11 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from ..errors import UsageError
+from ..output.atomic import atomic_write
 from .runner import RowResult
 from .tapvid import NATIVE_THRESHOLDS, THRESHOLDS, metric_names, native_metric_names
 
@@ -64,14 +63,7 @@ def _write_atomically(path: Path, data: bytes) -> None:
     path = Path(path)
     if not path.parent.is_dir():
         raise UsageError(f"folder '{path.parent}' for '{path.name}' does not exist; create it or choose another path.")
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as out:
-            out.write(data)
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise
+    atomic_write(path, lambda temporary: temporary.write_bytes(data))
 
 
 def write_csv(results: Sequence[RowResult], path: Path) -> None:

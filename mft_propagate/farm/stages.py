@@ -16,8 +16,9 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..errors import UsageError
-from ..estimators.registry import EstimatorOptions, build_estimator
+from ..estimators.registry import EstimatorOptions, backend_refines, build_estimator
 from ..frames import FrameSource, open_source
+from ..output.atomic import remove_stale_temporaries
 from ..pipeline import ScaledFrames, TrackConfig, TrackSummary, run_track
 from ..tracking.build import build_tracker, members_of
 from ..tracking.mft import STRATEGIES
@@ -28,14 +29,29 @@ from .pair_cache import PairCache
 
 @dataclass
 class PairCounts:
-    """What a pairs stage did: pairs estimated now, and pairs found already in the cache."""
+    """What a pairs stage did: pairs estimated now, and pairs found already in the cache.
+
+    replaced: how many of the computed pairs replace a cached one that was unusable (damaged,
+    of another shape, non-finite, or made from frames that have changed since); problem: what
+    was wrong with the first of them.
+    """
 
     computed: int = 0
     reused: int = 0
+    replaced: int = 0
+    problem: str | None = None
 
     def add(self, other: "PairCounts") -> None:
         self.computed += other.computed
         self.reused += other.reused
+        self.replaced += other.replaced
+        self.problem = self.problem or other.problem
+
+    def warning(self) -> str | None:
+        """The sentence that reports replaced pairs, or None when there were none."""
+        if not self.replaced:
+            return None
+        return f"{self.replaced} cached pair(s) were unusable and were computed again (the first {self.problem})."
 
 
 def member_backends(config: TrackConfig) -> list[str]:
@@ -49,12 +65,13 @@ def fingerprint(config: TrackConfig, source: FrameSource) -> dict:
     source: the whole shot (opened without a frame range). The reference, the strategy, the
     frame range and the occlusion threshold are not in it: they change which pairs a run
     needs, never a pair's values, so one cache serves them all. The device is not in it
-    either, so that a farm may mix machines (GPU and CPU results agree to rounding).
+    either, so that a farm may mix machines (GPU and CPU results agree to rounding). Nor is the
+    source's content: each pair carries the digests of the two decoded frames it was computed
+    from (pair_cache), which tells exactly which pairs a re-rendered source invalidates without
+    reading the whole shot whenever a task opens the cache.
     """
-    files = getattr(source, "files", None) or [source.path]
     return {
         "source": str(Path(source.path).resolve()),
-        "source_bytes": int(sum(Path(f).stat().st_size for f in files)),
         "frame_count": len(source),
         "first_frame": int(source.frame_numbers[0]),
         "size": [source.width, source.height],
@@ -75,26 +92,33 @@ def open_cache(config: TrackConfig, folder: Path, create: bool) -> PairCache:
 class CachedEstimator:
     """A PairEstimator that serves pairs of one backend from a PairCache.
 
-    Keys are indices into the shot being tracked; frame_numbers[key] is the source frame
-    number the cache is keyed by. With `inner`, missing pairs are estimated by it and stored;
-    without, a missing pair is a UsageError. Pairs are returned on `inner.device` (CPU when
-    there is none). counts tallies computed and reused pairs.
+    Keys are indices into `frames`, the shot being tracked as estimated; the cache is keyed by
+    their source frame numbers, and a stored pair is used only when it is usable and was
+    computed from frames with the same content digests as these. With `inner`, missing and
+    unusable pairs are estimated by it and stored; without, either is a UsageError. Pairs are
+    returned on `inner.device` (CPU when there is none). counts tallies what was computed,
+    reused and replaced. `refine` (RefiningEstimator) is that of `refiner`, else of `inner`,
+    when it has one: it depends on the chained result, so it is never cached.
     """
 
     def __init__(
         self,
         cache: PairCache,
         backend: str,
-        frame_numbers: Sequence[int],
+        frames: ScaledFrames,
         inner: Estimator | None = None,
         counts: PairCounts | None = None,
+        refiner: Estimator | None = None,
     ):
         self.cache = cache
         self.backend = backend
-        self.frame_numbers = list(frame_numbers)
+        self.frames = frames
         self.inner = inner
         self.counts = counts if counts is not None else PairCounts()
-        self.device = getattr(inner, "device", "cpu")
+        self.device = getattr(inner, "device", getattr(refiner, "device", "cpu"))
+        refining = refiner if refiner is not None else inner
+        if hasattr(refining, "refine"):
+            self.refine = refining.refine
 
     def reset(self) -> None:
         if hasattr(self.inner, "reset"):
@@ -107,15 +131,25 @@ class CachedEstimator:
 
     def pairs(self, sources: Sequence[tuple[int, np.ndarray]], target: tuple[int, np.ndarray]) -> list[PairFlow]:
         """left -> target for each (key, image) in sources, from the cache where stored."""
-        number = self.frame_numbers[target[0]]
-        found = [self.cache.load(self.backend, self.frame_numbers[key], number) for key, _ in sources]
-        missing = [i for i, pair in enumerate(found) if pair is None]
+        numbers = self.frames.source.frame_numbers
+        number = numbers[target[0]]
+        shape = (self.frames.height, self.frames.width)
+        digests = [(self.frames.digest(key), self.frames.digest(target[0])) for key, _ in sources]
+        looked = [self.cache.lookup(self.backend, numbers[key], number, shape, d) for (key, _), d in zip(sources, digests)]
+        missing = [i for i, found in enumerate(looked) if found.pair is None]
+        unusable = [i for i in missing if looked[i].problem is not None]
         self.counts.reused += len(sources) - len(missing)
         if missing and self.inner is None:
-            left = self.frame_numbers[sources[missing[0]][0]]
+            first = (unusable or missing)[0]
+            left, problem = numbers[sources[first][0]], looked[first].problem
+            if problem is None:
+                raise UsageError(
+                    f"pair {left}->{number} is not in the cache {self.cache.folder}; run the pairs stage for frames {number}-{number} first."
+                )
             raise UsageError(
-                f"pair {left}->{number} is not in the cache {self.cache.folder}; run the pairs stage for frames {number}-{number} first."
+                f"pair {left}->{number} in the cache {self.cache.folder} {problem}; run the pairs stage for frames {number}-{number} again."
             )
+        found = [lookup.pair for lookup in looked]
         if missing:
             wanted = [sources[i] for i in missing]
             if hasattr(self.inner, "pairs"):
@@ -123,9 +157,13 @@ class CachedEstimator:
             else:
                 computed = [self.inner(image, target[1]) for _, image in wanted]
             for i, pair in zip(missing, computed):
-                self.cache.store(self.backend, self.frame_numbers[sources[i][0]], number, pair)
+                self.cache.store(self.backend, numbers[sources[i][0]], number, pair, digests[i])
                 found[i] = pair
             self.counts.computed += len(missing)
+            self.counts.replaced += len(unusable)
+            if unusable and self.counts.problem is None:
+                first = unusable[0]
+                self.counts.problem = f"pair {numbers[sources[first][0]]}->{number} {looked[first].problem}"
         return [pair.to(self.device) for pair in found]
 
 
@@ -137,11 +175,10 @@ class PairStage:
     """
 
     def __init__(self, config: TrackConfig, cache_dir: Path):
-        if not config.scale > 0 or config.scale > 1:
-            raise UsageError(f"--scale {config.scale} must be in (0, 1]; 1 estimates at the source resolution.")
         self.config = config
         self.source = open_source(config.source, start_number=config.start_number)
         self.reference = self._index(config.reference, "--ref")
+        self.frames = ScaledFrames(self.source, config.scale)
         self.cache = PairCache.open(cache_dir, fingerprint(config, self.source), create=True)
         self.deltas = STRATEGIES.get(config.strategy)
         if self.deltas is None:
@@ -149,8 +186,7 @@ class PairStage:
         spec = config.tracker_spec()
         members = members_of(build_tracker(spec))
         estimators = {name: member.estimator for name, member in zip(spec.members, members)}  # one per distinct backend
-        self.frames = ScaledFrames(self.source, config.scale)
-        self.estimators = [CachedEstimator(self.cache, name, self.source.frame_numbers, inner) for name, inner in estimators.items()]
+        self.estimators = [CachedEstimator(self.cache, name, self.frames, inner) for name, inner in estimators.items()]
 
     def _index(self, number: int, what: str) -> int:
         numbers = self.source.frame_numbers
@@ -170,9 +206,7 @@ class PairStage:
             t = self._index(number, "target frame")
             lefts = lefts_for(t, self.reference, self.deltas)
             for estimator in self.estimators:
-                if all(estimator.cache.has(estimator.backend, self.source.frame_numbers[left], number) for left in lefts):
-                    counts.reused += len(lefts)  # nothing to estimate: skip decoding this frame's images
-                    continue
+                # Decoded also when every pair is cached: only the frames' digests tell whether they still hold.
                 estimator.pairs([(left, self.frames[left]) for left in lefts], (t, self.frames[t]))
             if progress:
                 progress(1)
@@ -236,8 +270,11 @@ def chain(config: TrackConfig, cache_dir: Path, progress: Callable[[int, int], N
             f"pair {left}->{target} is not in the cache {cache_dir}; run the pairs stage for frames {targets[0]}-{targets[-1]} first."
         )
 
-    def reader(name: str, options: EstimatorOptions, shot: FrameSource) -> Estimator:
-        return CachedEstimator(cache, name, shot.frame_numbers)
+    def reader(name: str, options: EstimatorOptions, frames: ScaledFrames) -> Estimator:
+        # Refinement against the reference follows the chain, so it runs here; only backends
+        # that refine are built, and they need no weights.
+        refiner = build_estimator(name, options) if backend_refines(name) else None
+        return CachedEstimator(cache, name, frames, refiner=refiner)
 
     return run_track(config, progress, estimators=reader)
 
@@ -247,13 +284,21 @@ def run_cached(
 ) -> tuple[TrackSummary, PairCounts]:
     """The single-process run over a pair cache (the main command's --resume / --cache): pairs
     found in cache_dir are reused, the others estimated and stored as they are computed, so a
-    run killed at any moment and started again recomputes nothing it had finished. With
-    config.resume, complete EXRs already in the output folder are kept as they are."""
-    cache = open_cache(config, cache_dir, create=True)
+    run killed at any moment and started again recomputes nothing it had finished; temporary
+    files of killed writers are removed. With config.resume, complete EXRs already in the
+    output folder are kept as they are when made with the same settings from the same frames.
+    The cache is created only once the run's settings and weights have been checked."""
     counts = PairCounts()
+    cache: PairCache | None = None
 
-    def cached(name: str, options: EstimatorOptions, shot: FrameSource) -> Estimator:
-        return CachedEstimator(cache, name, shot.frame_numbers, build_estimator(name, options), counts)
+    def cached(name: str, options: EstimatorOptions, frames: ScaledFrames) -> Estimator:
+        nonlocal cache
+        inner = build_estimator(name, options)
+        if cache is None:
+            cache = open_cache(config, cache_dir, create=True)
+            for backend in member_backends(config):
+                remove_stale_temporaries(cache.folder / backend)
+        return CachedEstimator(cache, name, frames, inner, counts)
 
     return run_track(config, progress, estimators=cached), counts
 

@@ -1,6 +1,7 @@
 """The frame-source interface shared by videos and image sequences."""
 from __future__ import annotations
 
+import hashlib
 from abc import abstractmethod
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -17,6 +18,14 @@ from ..errors import UsageError
 # the shot's length up to the budget instead of staying flat.
 DEFAULT_CACHE_BYTES = 0
 MIN_CACHED_FRAMES = 48
+DIGEST_BYTES = 16
+
+
+def frame_digest(image: np.ndarray) -> bytes:
+    """A content digest of a decoded frame (BLAKE2b of its shape and pixels): what tells a
+    re-rendered source from the one a cached pair or a finished output was made from."""
+    image = np.ascontiguousarray(image)
+    return hashlib.blake2b(repr(image.shape).encode() + image.data, digest_size=DIGEST_BYTES).digest()
 
 
 class FrameCache:
@@ -72,10 +81,12 @@ class FrameSource(Sequence):
     own number of index i (video: 0-based decode order plus the start number; sequences: the
     numbers in the file names). Frames are read lazily, kept in a small LRU cache, and each
     access returns a fresh array the caller may modify. Attributes: path, name (stem for
-    output file names), height, width, fps (None when unknown), frame_numbers.
+    output file names), height, width, fps (None when unknown), frame_numbers, files (the
+    files it reads: the video, or the sequence's frames in the selected range).
     """
 
     path: Path
+    files: list[Path]
     name: str
     height: int
     width: int

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import OpenImageIO as oiio
 
-from ..errors import UsageError
+from ..errors import UsageError, one_line
+from ..integrity import incompleteness
 from .base import DEFAULT_CACHE_BYTES, FrameSource, cache_capacity, select_range
 from .display import to_display_rgb
 
@@ -45,8 +46,10 @@ def _collect(directory: Path, prefix: str, padding: int | None, suffix: str, pat
     found: dict[int, Path] = {}
     for entry in directory.iterdir():
         match = matcher.match(entry.name)
-        if match is None or not entry.is_file():
+        if match is None or entry.is_dir():
             continue
+        if not entry.exists():
+            raise UsageError(f"{entry} is a link to a file that does not exist; restore the frame or remove the link.")
         digits = match.group(1)
         if padding is not None and not (len(digits) == padding or (len(digits) > padding and digits[0] != "0")):
             continue
@@ -88,7 +91,7 @@ def find_sequence(path: str | Path) -> SequenceFiles:
         groups: dict[tuple[str, str], int] = {}
         for entry in path.iterdir():
             match = NUMBERED.match(entry.name)
-            if entry.name.startswith(".") or match is None or match.group(3).lower() not in IMAGE_EXTENSIONS:
+            if entry.name.startswith(".") or match is None or match.group(3).lower() not in IMAGE_EXTENSIONS or entry.is_dir():
                 continue
             key = (match.group(1) or "", match.group(3))
             groups[key] = groups.get(key, 0) + 1
@@ -115,20 +118,27 @@ def find_sequence(path: str | Path) -> SequenceFiles:
 def _open(file: Path) -> oiio.ImageInput:
     image = oiio.ImageInput.open(str(file))
     if image is None:
-        raise UsageError(f"cannot read {file} ({oiio.geterror().strip() or 'unknown format'}); replace or remove it.")
+        raise UsageError(f"cannot read {file} ({one_line(oiio.geterror(), 'unknown format')}); replace or remove it.")
     return image
 
 
 def read_image(file: Path) -> np.ndarray:
     """One sequence frame as (H, W, 3) uint8 RGB at its display-window size: data outside
     the display window is cropped, missing data is black; float files are linear and get
-    the sRGB transfer."""
+    the sRGB transfer. A truncated file is refused before its decoder sees it (libpng would
+    print its own complaints)."""
+    try:
+        reason = incompleteness(file)
+    except OSError as exc:
+        raise UsageError(f"cannot read {file} ({exc.strerror or exc}); replace or remove it.") from None
+    if reason is not None:
+        raise UsageError(f"cannot read {file}: the file is truncated ({reason}); replace it with the complete frame.")
     image = _open(file)
     try:
         spec = image.spec()
         pixels = image.read_image(0, 0, 0, spec.nchannels, "float")
         if pixels is None:
-            raise UsageError(f"cannot read the pixels of {file} ({image.geterror().strip()}); it may be truncated.")
+            raise UsageError(f"cannot read the pixels of {file} ({one_line(image.geterror())}); it may be damaged.")
     finally:
         image.close()
     pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)

@@ -1,6 +1,7 @@
 """Videos decoded lazily through PyAV (FFmpeg): H.264, HEVC, ProRes, VP9, ... in mp4, mov,
 mkv, avi, 8 to 12 bit, all delivered as (H, W, 3) uint8 RGB (swscale's conversion with the
-stream's own YUV matrix)."""
+stream's own YUV matrix), turned upright as players show them when the stream carries a
+rotation (its display matrix)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -57,6 +58,23 @@ def scan(container: av.container.InputContainer, stream: av.video.stream.VideoSt
     return VideoIndex(len(ordered), ordered, sorted({0} | {position[pts] for pts in keys}))
 
 
+def quarter_turns(frame: av.VideoFrame, path: Path) -> int:
+    """Counter-clockwise quarter turns that show `frame` as players do (its display matrix);
+    UsageError for a mirrored picture or an angle that is not a multiple of 90 degrees."""
+    matrix = frame.side_data.get(av.sidedata.sidedata.Type.DISPLAYMATRIX)
+    if matrix is None:
+        return 0
+    a, b, _, c, d = np.frombuffer(memoryview(matrix), np.int32)[:5].astype(np.int64)
+    if a * d - b * c < 0:
+        raise UsageError(f"{path} asks players to mirror its picture, which mft-propagate does not do; remux it without the mirror flag.")
+    if frame.rotation % 90:
+        raise UsageError(
+            f"{path} asks players to rotate its picture by {frame.rotation} degrees, which mft-propagate does not do; "
+            "remux it with a rotation of 0, 90, 180 or 270 degrees."
+        )
+    return frame.rotation // 90 % 4
+
+
 def _open(path: Path) -> tuple[av.container.InputContainer, av.video.stream.VideoStream]:
     try:
         container = av.open(str(path))
@@ -73,11 +91,12 @@ def _open(path: Path) -> tuple[av.container.InputContainer, av.video.stream.Vide
 class VideoSource(FrameSource):
     """A video file as a FrameSource, decoded on demand.
 
-    Frame numbers are the 0-based decode (presentation) order plus `start_number`. Reading
-    forward decodes on; any other access seeks to the keyframe at or before the frame and
-    decodes a chunk forward, caching it, so walking backwards costs about one decode per
-    frame as long as a keyframe interval fits in the cache. Decode errors become UsageError
-    naming the frame.
+    Frame numbers are the 0-based decode (presentation) order plus `start_number` (0 or more:
+    they name the output files). Reading forward decodes on; any other access seeks to the
+    keyframe at or before the frame and decodes a chunk forward, caching it, so walking
+    backwards costs about one decode per frame as long as a keyframe interval fits in the
+    cache. A stream's rotation is applied (quarter_turns). Decode errors, and a resolution
+    that changes mid-stream, become UsageError naming the frame.
     """
 
     def __init__(
@@ -90,6 +109,9 @@ class VideoSource(FrameSource):
         self.path = Path(path)
         if not self.path.is_file():
             raise UsageError(f"{self.path} does not exist; pass a video file, an image sequence pattern or a folder of frames.")
+        if start_number < 0:
+            raise UsageError(f"--start-number {start_number} is negative; frame numbers name the output files, so give 0 or more.")
+        self.files = [self.path]
         self._container, self._stream = _open(self.path)
         self._index = scan(self._container, self._stream, self.path)
         numbers = list(range(start_number, start_number + self._index.count))
@@ -104,6 +126,8 @@ class VideoSource(FrameSource):
         self._frames = None  # the live decode iterator
         self._last = -1  # position of the frame it yielded last
         self._valid_from = 0  # after a seek, frames before the target keyframe are skipped
+        self._turns: int | None = None  # the stream's rotation, read from its first frame
+        self._size: tuple[int, int] | None = None  # (height, width) of the first frame, upright
         # Sized for real once the first decoded frame gives the true frame size.
         super().__init__(MIN_CACHED_FRAMES)
         first_frame = self._load(0)
@@ -148,12 +172,28 @@ class VideoSource(FrameSource):
                     continue
             self._last = position
             if position >= keep_from and self._offset <= position < end:
-                rgb = frame.to_ndarray(format="rgb24")
+                rgb = self._upright(frame, position)
                 self._cache.put(position - self._offset, rgb)
                 if position == target:
                     return rgb
             if position >= target:
                 return None
+
+    def _upright(self, frame: av.VideoFrame, position: int) -> np.ndarray:
+        """The frame as RGB, turned as players show it, checked to have the first frame's size."""
+        if self._turns is None:
+            self._turns = quarter_turns(frame, self.path)
+        rgb = frame.to_ndarray(format="rgb24")
+        if self._turns:
+            rgb = np.ascontiguousarray(np.rot90(rgb, self._turns))
+        if self._size is None:
+            self._size = rgb.shape[:2]
+        elif rgb.shape[:2] != self._size:
+            raise UsageError(
+                f"frame {self._number(position)} of {self.path} is {rgb.shape[1]}x{rgb.shape[0]} but the video starts at "
+                f"{self._size[1]}x{self._size[0]}: its resolution changes mid-stream; split it where it changes and track each part."
+            )
+        return rgb
 
     def _number(self, position: int) -> int:
         return self.frame_numbers[0] + position - self._offset

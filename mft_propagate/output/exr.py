@@ -8,23 +8,25 @@ Single-part scanline EXR, data window = display window = the shot's size, channe
     stmap.R, stmap.G      FLOAT  this frame's grid, Nuke STMap (s, t) into the reference
     stmap.A               HALF   this frame's grid, 1 where a visible reference pixel shows
 
-and header attributes (all strings except the two frame numbers, which are ints):
-mftPropagate/version, mftPropagate/referenceFrame (int), mftPropagate/frame (int),
-mftPropagate/backend, mftPropagate/source, mftPropagate/occlusionThreshold (the float as a
-string, e.g. '0.02', so every reader shows it unrounded).
+and header attributes (all strings except the two frame numbers, which are ints; floats
+are written as strings, e.g. '0.02', so every reader shows them unrounded): see ATTRIBUTES.
 """
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
+from typing import Any, Mapping
 
 import numpy as np
 import OpenEXR
 import OpenImageIO as oiio
 import torch
 
-from ..errors import UsageError
+from ..errors import UsageError, one_line
+from ..integrity import incompleteness
 from ..types import PairFlow
+from .atomic import atomic_write
 from .frame import FlowFrame, FrameInfo
 
 PREFIX = "mftPropagate/"
@@ -47,6 +49,25 @@ COMPRESSIONS = {
     "zip": OpenEXR.ZIP_COMPRESSION,
     "piz": OpenEXR.PIZ_COMPRESSION,
 }
+# FrameInfo field -> (header attribute after PREFIX, its type). The first six are in every
+# file; the others are left out where FrameInfo has None (files of older versions lack them).
+ATTRIBUTES: dict[str, tuple[str, type]] = {
+    "version": ("version", str),
+    "reference_frame": ("referenceFrame", int),
+    "frame": ("frame", int),
+    "backend": ("backend", str),
+    "source": ("source", str),
+    "occlusion_threshold": ("occlusionThreshold", float),
+    "quality": ("quality", str),
+    "strategy": ("strategy", str),
+    "scale": ("scale", float),
+    "precision": ("precision", str),
+    "frame_range": ("frameRange", str),
+    "backend_settings": ("backendSettings", str),
+    "content_digest": ("contentDigest", str),
+}
+REQUIRED = ("version", "reference_frame", "frame", "backend", "source", "occlusion_threshold")
+_KINDS = {int: "an integer", float: "a finite number", str: "a string"}
 
 
 def frame_path(out_dir: str | os.PathLike, name: str, frame_number: int) -> Path:
@@ -59,17 +80,12 @@ def _header(frame: FlowFrame, compression: str) -> dict:
         raise UsageError(
             f"unknown EXR compression '{compression}'; choose one of: {', '.join(COMPRESSIONS)}."
         )
-    info = frame.info
-    return {
-        "compression": COMPRESSIONS[compression],
-        "type": OpenEXR.scanlineimage,
-        PREFIX + "version": str(info.version),
-        PREFIX + "referenceFrame": int(info.reference_frame),
-        PREFIX + "frame": int(info.frame),
-        PREFIX + "backend": str(info.backend),
-        PREFIX + "source": str(info.source),
-        PREFIX + "occlusionThreshold": repr(float(info.occlusion_threshold)),
-    }
+    header: dict[str, Any] = {"compression": COMPRESSIONS[compression], "type": OpenEXR.scanlineimage}
+    for field, (key, kind) in ATTRIBUTES.items():
+        value = getattr(frame.info, field)
+        if value is not None:
+            header[PREFIX + key] = repr(float(value)) if kind is float else kind(value)
+    return header
 
 
 def _channels(frame: FlowFrame) -> dict[str, np.ndarray]:
@@ -93,37 +109,71 @@ def _channels(frame: FlowFrame) -> dict[str, np.ndarray]:
 
 
 def write_frame(path: str | os.PathLike, frame: FlowFrame, compression: str = "zip") -> Path:
-    """Write one output file atomically.
-
-    The file is written as `.<name>.<pid>.tmp` in the same folder (created if missing) and
-    renamed over `path` when complete, so a crash or a full disk never leaves a file that
-    looks finished. A filesystem error removes the temporary file and raises UsageError.
-    compression: one of COMPRESSIONS ('zip' by default). Returns the final path.
-    """
-    path = Path(path)
+    """Write one output file atomically (output.atomic: a crash or a full disk never leaves a
+    file that looks finished; the folder is created if missing; a filesystem error is a
+    UsageError). compression: one of COMPRESSIONS ('zip' by default). Returns the final path."""
     exr = OpenEXR.File(_header(frame, compression), _channels(frame))
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        exr.write(str(temporary))
-        os.replace(temporary, path)
-    except (OSError, RuntimeError) as exc:
-        # OpenEXR reports I/O failures (no space, read-only, no permission) as RuntimeError.
-        if temporary.is_file():
-            temporary.unlink()
-        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
-        raise UsageError(f"cannot write {path}: {reason}; check the output folder and free disk space.") from exc
-    return path
+
+    def write(temporary: Path) -> None:
+        try:
+            exr.write(str(temporary))
+        except RuntimeError as exc:  # how OpenEXR reports I/O failures (no space, no permission)
+            raise OSError(one_line(str(exc))) from exc
+
+    return atomic_write(path, write)
 
 
-def _attribute(spec, path: Path, key: str, kind: type):
-    value = spec.getattribute(PREFIX + key)
-    if value is None:
-        raise UsageError(f"{path} has no {PREFIX}{key} attribute; it was not written by mft-propagate.")
+def frame_info(attributes: Mapping[str, Any], path: Path) -> FrameInfo:
+    """The FrameInfo of a file's header attributes (name -> value, names with PREFIX);
+    UsageError naming the file when a required one is missing or any has the wrong type."""
+    values: dict[str, Any] = {}
+    for field, (key, kind) in ATTRIBUTES.items():
+        value = attributes.get(PREFIX + key)
+        if value is None and field in REQUIRED:
+            raise UsageError(f"{path} has no {PREFIX}{key} attribute; it was not written by mft-propagate.")
+        values[field] = None if value is None else _typed(value, kind, path, key)
+    return FrameInfo(**values)
+
+
+def _typed(value: Any, kind: type, path: Path, key: str) -> Any:
     try:
-        return kind(value)
-    except (TypeError, ValueError) as exc:
-        raise UsageError(f"{path} has an invalid {PREFIX}{key} attribute {value!r}.") from exc
+        if kind is int and not isinstance(value, (int, str)):
+            raise TypeError  # int() would quietly truncate a float
+        typed = kind(value)
+    except (TypeError, ValueError):
+        typed = None
+    if typed is None or (kind is float and not math.isfinite(typed)):
+        raise UsageError(
+            f"{path} has an invalid {PREFIX}{key} attribute {value!r} (not {_KINDS[kind]}); write the file again with mft-propagate."
+        )
+    return typed
+
+
+def first_difference(a: FrameInfo, b: FrameInfo) -> tuple[str, Any, Any] | None:
+    """(header attribute after PREFIX, a's value, b's value) of the first run setting in which
+    two files differ (FrameInfo.run_settings), or None when they come from the same run."""
+    ours, theirs = a.run_settings(), b.run_settings()
+    for field, value in ours.items():
+        if value != theirs[field]:
+            return ATTRIBUTES[field][0], value, theirs[field]
+    return None
+
+
+def read_header(path: str | os.PathLike) -> tuple[FrameInfo, tuple[int, int]]:
+    """(info, (height, width)) of an output file, from its header only, after checking that
+    the file is complete. UsageError for a missing, truncated or foreign file."""
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"{path} does not exist; pass an .exr file written by mft-propagate.")
+    try:
+        reason = incompleteness(path)
+        header = OpenEXR.File(str(path), header_only=True).header()
+    except (OSError, RuntimeError):
+        raise UsageError(f"{path} is not a readable OpenEXR file; write it again with mft-propagate.") from None
+    if reason is not None:
+        raise UsageError(f"{path} is truncated ({reason}); write it again, e.g. with --resume.")
+    low, high = header["dataWindow"]
+    return frame_info(header, path), (int(high[1] - low[1] + 1), int(high[0] - low[0] + 1))
 
 
 def read_frame(path: str | os.PathLike) -> FlowFrame:
@@ -146,19 +196,12 @@ def read_frame(path: str | os.PathLike) -> FlowFrame:
             raise UsageError(
                 f"{path} lacks the channel(s) {', '.join(missing)}; it is not an mft-propagate flow file."
             )
+        info = frame_info({a.name: a.value for a in spec.extra_attribs}, path)
         pixels = image.read_image(0, 0, 0, spec.nchannels, "float")
         if pixels is None:
-            raise UsageError(f"{path} is damaged ({image.geterror().strip()}); write it again.")
+            raise UsageError(f"{path} is damaged ({one_line(image.geterror())}); write it again.")
     finally:
         image.close()
-    info = FrameInfo(
-        frame=_attribute(spec, path, "frame", int),
-        reference_frame=_attribute(spec, path, "referenceFrame", int),
-        backend=_attribute(spec, path, "backend", str),
-        source=_attribute(spec, path, "source", str),
-        occlusion_threshold=_attribute(spec, path, "occlusionThreshold", float),
-        version=_attribute(spec, path, "version", str),
-    )
     planes = torch.from_numpy(np.ascontiguousarray(np.moveaxis(pixels.reshape(spec.height, spec.width, -1), -1, 0)))
 
     def tensor(*channels: str) -> torch.Tensor:

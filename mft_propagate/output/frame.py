@@ -1,7 +1,8 @@
 """What one output file holds: the MFT result of a frame, its STMap and its header."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import Any
 
 import torch
 
@@ -16,8 +17,15 @@ class FrameInfo:
 
     frame, reference_frame: source frame numbers (video: decode order, 0-based unless a start
     number was given; sequences: the numbers in the file names). backend: the estimator's
-    name ('raft', 'roma', 'ensemble', ...). source: the shot as the user named it (path).
-    occlusion_threshold: MFT's threshold for that backend (visible where occlusion <= it).
+    name ('raft', 'roma', 'ensemble(raft+roma,selective)', ...). source: the shot as the user
+    named it (path). occlusion_threshold: MFT's threshold for that backend (visible where
+    occlusion <= it).
+
+    The run's other settings that change the output (None in files that do not record them,
+    e.g. those of older versions): quality, strategy, scale, precision; frame_range 'A-B', the
+    source frames tracked; backend_settings, JSON of each backend's effective settings.
+    content_digest: a digest of the decoded source frames this frame's result depends on (the
+    reference through this frame), so that a changed source is never taken for a finished one.
     """
 
     frame: int
@@ -26,6 +34,18 @@ class FrameInfo:
     source: str
     occlusion_threshold: float
     version: str = __version__
+    quality: str | None = None
+    strategy: str | None = None
+    scale: float | None = None
+    precision: str | None = None
+    frame_range: str | None = None
+    backend_settings: str | None = None
+    content_digest: str | None = None
+
+    def run_settings(self) -> dict[str, Any]:
+        """The fields that every file of one run shares (all but frame, version and content_digest)."""
+        per_file = {"frame", "version", "content_digest"}
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in per_file}
 
 
 @dataclass

@@ -110,7 +110,13 @@ def build_tracker(spec: TrackerSpec, make_estimator: EstimatorMaker = build_esti
         estimator = make_estimator(name, spec.member_options(name))
         threshold = spec.occlusion_threshold if k == 0 and spec.occlusion_threshold is not None else occlusion_threshold(name)
         trackers.append(
-            MFT(estimator, deltas=STRATEGIES[spec.strategy], occlusion_threshold=threshold, fallback=tracker_fallback(name))
+            MFT(
+                estimator,
+                deltas=STRATEGIES[spec.strategy],
+                occlusion_threshold=threshold,
+                fallback=tracker_fallback(name),
+                refine=spec.strategy == "mft",  # 'chain' and 'direct' stay what their names say
+            )
         )
     if spec.backend != "ensemble":
         return trackers[0]

@@ -121,27 +121,31 @@ class CandidateSelector:
         for k, (result, pair) in enumerate(zip(results, pairs, strict=True)):
             out = best if k == 0 else self._candidate
             self._chain(result, as_block(pair, out=self._pair), out)
-            if k == 0:
-                continue
-            if self.fallback == "lowest-sigma":
-                self._fold_lowest_sigma(k, out, best)
-                continue
-            if k == 1:  # the best cost so far is only needed once there is a rival
-                torch.gt(best[OCCLUSION], self.occlusion_threshold, out=self._occluded)
-                torch.where(self._occluded, self._inf, best[SIGMA], out=self._best_cost)
-            # a rival wins where it is visible and strictly lower in sigma: ties stay with the earlier
-            torch.lt(out[SIGMA], self._best_cost, out=self._better)
-            torch.gt(out[OCCLUSION], self.occlusion_threshold, out=self._occluded)
-            self._better &= self._occluded.logical_not_()
-            torch.where(self._better, out[SIGMA], self._best_cost, out=self._best_cost)
-            torch.where(self._better, out, best, out=best)
+            if k > 0:
+                self._fold(out, best, first=k == 1)
         self._finish(best)
         return best
 
-    def _fold_lowest_sigma(self, k: int, out: torch.Tensor, best: torch.Tensor) -> None:
+    def _fold(self, out: torch.Tensor, best: torch.Tensor, first: bool) -> None:
+        """Folds rival `out` into `best` by the selection rule (see the class docstring); `first`:
+        the best's cost is taken from `best` itself (the first rival of a frame)."""
+        if self.fallback == "lowest-sigma":
+            self._fold_lowest_sigma(out, best, first)
+            return
+        if first:  # the best cost so far is only needed once there is a rival
+            torch.gt(best[OCCLUSION], self.occlusion_threshold, out=self._occluded)
+            torch.where(self._occluded, self._inf, best[SIGMA], out=self._best_cost)
+        # a rival wins where it is visible and strictly lower in sigma: ties stay with the earlier
+        torch.lt(out[SIGMA], self._best_cost, out=self._better)
+        torch.gt(out[OCCLUSION], self.occlusion_threshold, out=self._occluded)
+        self._better &= self._occluded.logical_not_()
+        torch.where(self._better, out[SIGMA], self._best_cost, out=self._best_cost)
+        torch.where(self._better, out, best, out=best)
+
+    def _fold_lowest_sigma(self, out: torch.Tensor, best: torch.Tensor, first: bool) -> None:
         """Folds rival `out` into `best`: it wins where it is visible and best is not, or where
         both are equally visible (or both occluded) and it is strictly lower in sigma."""
-        if k == 1:
+        if first:
             torch.gt(best[OCCLUSION], self.occlusion_threshold, out=self._best_occluded)
         torch.gt(out[OCCLUSION], self.occlusion_threshold, out=self._occluded)
         torch.eq(self._occluded, self._best_occluded, out=self._tie)
@@ -151,6 +155,17 @@ class CandidateSelector:
         self._best_occluded &= self._better.logical_not()
         self._best_occluded |= self._better & self._occluded
         torch.where(self._better, out, best, out=best)
+
+    def refine(self, best: torch.Tensor, direct: PairFlow) -> torch.Tensor:
+        """A selected (4, H, W) result with one more candidate folded in, in place: `direct`, an
+        estimate reference -> target on the reference grid (an estimator's refinement of `best`
+        against the reference); it wins pixels by the selection rule, as the last candidate."""
+        candidate = as_block(direct, out=self._candidate)
+        if candidate.data_ptr() != self._candidate.data_ptr():
+            self._candidate.copy_(candidate)
+        self._fold(self._candidate, best, first=True)  # the rule reads occlusion and sigma only
+        self._occlude_outside(best)
+        return best
 
     def _chain(self, result: torch.Tensor, pair: torch.Tensor, out: torch.Tensor) -> None:
         """One candidate reference->target into `out`: (p + f + sampled flow, occlusion, sigma)."""
@@ -189,6 +204,10 @@ class CandidateSelector:
     def _finish(self, best: torch.Tensor) -> None:
         """The winners' flow relative to p again, and occlusion 1 where p + flow leaves the image."""
         best[FLOW] -= self.coords
+        self._occlude_outside(best)
+
+    def _occlude_outside(self, best: torch.Tensor) -> None:
+        """Occlusion 1 where p + flow leaves the image."""
         torch.add(self.coords, best[FLOW], out=self._positions)
         torch.lt(self._positions, 0, out=self._outside)
         self._outside |= self._positions >= self.size

@@ -33,6 +33,11 @@ class MFT:
         RoMa / DKM 0.95).
     fallback: where every candidate of a pixel is occluded, 'first' (the official MFT) keeps the
         earliest candidate, 'lowest-sigma' the most certain one (see chain.CandidateSelector).
+    refine: when the estimator also has `refine(reference, target, result) -> PairFlow`
+        (RefiningEstimator), each frame's selected result is handed to it and its estimate
+        reference -> frame, started from that result, competes as one more candidate: links
+        straight back to the reference stop chains from drifting. False: never refined (the
+        official MFT).
     """
 
     def __init__(
@@ -41,11 +46,13 @@ class MFT:
         deltas: Sequence[float] = STRATEGIES["mft"],
         occlusion_threshold: float = 0.02,
         fallback: str = "first",
+        refine: bool = False,
     ) -> None:
         if fallback not in FALLBACKS:
             raise UsageError(f"MFT fallback '{fallback}' is unknown; use one of: {', '.join(FALLBACKS)}.")
         self.estimator = estimator
         self.fallback = fallback
+        self.refine = refine
         self.deltas = normalise_deltas(deltas)
         self.occlusion_threshold = float(occlusion_threshold)
         self._batched = hasattr(estimator, "pairs") and hasattr(estimator, "reset")
@@ -81,6 +88,7 @@ class MFT:
         yield reference, identity
 
         selector: CandidateSelector | None = None
+        refiner = getattr(self.estimator, "refine", None) if self.refine else None
         direction = 0
         try:
             for t, lefts in plan[1:]:
@@ -93,6 +101,8 @@ class MFT:
                 if selector is None or selector.device != device:
                     selector = CandidateSelector(height, width, device, self.occlusion_threshold, fallback=self.fallback)
                 block = selector.select([self._memory[left][1].to(device) for left in lefts], pairs)
+                if refiner is not None:
+                    selector.refine(block, refiner((reference, reference_image), (t, image), as_pair_flow(block)))
                 self._forget_before(t, direction, reference)
                 if self._horizon > 0:
                     self._memory[t] = (image, block)

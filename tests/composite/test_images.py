@@ -52,7 +52,7 @@ def test_rgb_png_is_8_bit(tmp_path):
 
 def test_failed_write_is_one_sentence_and_leaves_nothing(tmp_path):
     (tmp_path / "file").write_text("x")
-    with pytest.raises(UsageError, match=r"could not write .*edit\.0001\.exr"):
+    with pytest.raises(UsageError, match=r"cannot write .*edit\.0001\.exr"):
         write_rgba(tmp_path / "file" / "edit.0001.exr", _rgba())
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"]
 

@@ -9,6 +9,7 @@ import torch
 from mft_propagate.errors import UsageError
 from mft_propagate.estimators.classical import OCCLUSION_THRESHOLD, ClassicalConfig, ClassicalEstimator, build
 from mft_propagate.estimators.registry import EstimatorOptions, build_estimator, occlusion_threshold
+from mft_propagate.types import PairFlow
 
 H, W = 180, 240
 
@@ -146,6 +147,21 @@ def test_registry_builds_the_default_backend_with_overrides():
     assert isinstance(estimator, ClassicalEstimator)
     assert estimator.config.preset == "fast" and estimator.config.max_side == 320
     assert occlusion_threshold("classical") == OCCLUSION_THRESHOLD
+
+
+def test_refine_recovers_a_motion_dis_cannot_find_from_zero(estimator):
+    flow = shift(45.0, -12.0)  # beyond what DIS's pyramid finds on this small frame from zero
+    source, target = warp_pair(flow, seed=11)
+    inside = interior(flow)
+    from_zero = estimator(source, target)
+    assert np.median(epe(from_zero, flow)[inside]) > 2.0
+    near = PairFlow(torch.from_numpy((flow + np.array([1.5, -1.0], np.float32)).transpose(2, 0, 1).copy()), torch.zeros(1, H, W), torch.zeros(1, H, W))
+    refined = estimator.refine((0, source), (1, target), near)
+    assert np.median(epe(refined, flow)[inside]) < 0.1
+    assert (refined.occlusion[0].numpy()[inside] <= OCCLUSION_THRESHOLD).mean() > 0.95
+    # A pure function of its inputs: the same call again gives the same bits.
+    again = estimator.refine((0, source), (1, target), near)
+    assert torch.equal(again.flow, refined.flow) and torch.equal(again.occlusion, refined.occlusion)
 
 
 def test_scale_lowers_the_working_grid_and_the_quality_presets_are_settings():

@@ -97,6 +97,30 @@ def test_lowest_sigma_fallback_equals_the_plain_arithmetic(candidates):
     assert (expected.sigma[0][changed] < official.sigma[0][changed]).all()
 
 
+@pytest.mark.parametrize("fallback", ["first", "lowest-sigma"])
+def test_refine_folds_the_direct_estimate_in_by_the_selection_rule(fallback):
+    generator = torch.Generator().manual_seed(21)
+    best_flow = _random(generator, 4.0)
+    best = as_block(best_flow).clone()
+    best[2:3, :4] = 1.0  # some pixels already occluded
+    direct = _random(generator, 4.0)
+    before = best.clone()
+    got = CandidateSelector(H, W, "cpu", THRESHOLD, fallback=fallback).refine(best, direct)
+    b_occ, d_occ = before[2:3] > THRESHOLD, direct.occlusion > THRESHOLD
+    lower = direct.sigma < before[3:4]
+    if fallback == "first":
+        take = ~d_occ & (b_occ | lower)
+    else:
+        take = (~d_occ & b_occ) | ((d_occ == b_occ) & lower)
+    expected = torch.where(take, torch.cat((direct.flow, direct.occlusion, direct.sigma)), before)
+    ys, xs = torch.meshgrid(torch.arange(H), torch.arange(W), indexing="ij")
+    q = torch.stack((xs, ys)).float() + expected[:2]
+    outside = (q[0] < 0) | (q[1] < 0) | (q[0] >= W) | (q[1] >= H)
+    expected[2][outside] = 1.0
+    assert torch.equal(got, expected)
+    assert take.any() and (~take).any()
+
+
 def test_unknown_fallback_is_refused():
     with pytest.raises(ValueError):
         CandidateSelector(H, W, "cpu", THRESHOLD, fallback="best")

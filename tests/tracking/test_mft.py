@@ -227,3 +227,43 @@ def test_bad_input_is_a_usage_error():
         MFT(OracleEstimator(), deltas=(0, 1))
     with pytest.raises(UsageError, match="delta"):
         MFT(OracleEstimator(), deltas=(math.inf, 1.5))
+
+
+class _Drifting:
+    """Every pair is 0.5 px too far to the right; refine() returns the exact flow from the
+    reference (frame value t: t px right of the reference) and records its calls."""
+
+    def __init__(self):
+        self.refined = []
+
+    def __call__(self, source, target):
+        h, w = source.shape[:2]
+        d = float(target[0, 0, 0]) - float(source[0, 0, 0])
+        flow = torch.zeros(2, h, w)
+        flow[0] = d + 0.5
+        return PairFlow(flow, torch.zeros(1, h, w), torch.full((1, h, w), 1.0))
+
+    def refine(self, reference, target, result):
+        self.refined.append((reference[0], target[0]))
+        h, w = result.flow.shape[-2:]
+        flow = torch.zeros(2, h, w)
+        flow[0] = float(target[1][0, 0, 0]) - float(reference[1][0, 0, 0])
+        return PairFlow(flow, torch.zeros(1, h, w), torch.full((1, h, w), 0.1))
+
+
+def test_refinement_competes_as_a_candidate_and_stops_the_drift():
+    frames = [np.full((6, 40, 3), t, np.uint8) for t in range(5)]
+    plain = dict(MFT(_Drifting(), occlusion_threshold=0.5).track(frames, reference=0))
+    estimator = _Drifting()
+    refined = dict(MFT(estimator, occlusion_threshold=0.5, refine=True).track(frames, reference=0))
+    assert estimator.refined == [(0, t) for t in range(1, 5)]
+    assert float(plain[4].flow[0, 0, 0]) == pytest.approx(4.5)  # the drifting pair's own error
+    for t in range(1, 5):
+        assert float(refined[t].flow[0, 0, 0]) == pytest.approx(t)
+        assert float(refined[t].sigma[0, 0, 0]) == pytest.approx(0.1)
+
+
+def test_refine_false_never_calls_refine():
+    estimator = _Drifting()
+    list(MFT(estimator, occlusion_threshold=0.5).track([np.full((6, 40, 3), t, np.uint8) for t in range(3)], reference=0))
+    assert estimator.refined == []
