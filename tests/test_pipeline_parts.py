@@ -128,3 +128,20 @@ def test_a_setting_for_a_backend_that_does_not_exist_is_refused():
     config = TrackConfig(source=Path("x.mp4"), reference=0, out_dir=Path("o"), backend_options={"clasical.finest_scale": 0})
     with pytest.raises(UsageError, match="clasical"):
         config.tracker_spec().member_options("classical")
+
+
+def test_the_builder_gives_each_quality_its_deltas_and_keeps_other_strategies_as_named():
+    import math
+
+    from mft_propagate.estimators.registry import EstimatorOptions
+    from mft_propagate.tracking.build import TrackerSpec, build_tracker
+    from mft_propagate.tracking.mft import STRATEGIES
+
+    cpu = EstimatorOptions(device="cpu")
+    standard = build_tracker(TrackerSpec(options=cpu))
+    assert standard.deltas == (math.inf, 1, 4, 16) and standard.refine and standard.fallback == "lowest-sigma"
+    assert build_tracker(TrackerSpec(quality="best", options=cpu)).deltas == STRATEGIES["mft"]
+    chain = build_tracker(TrackerSpec(strategy="chain", options=cpu))
+    assert chain.deltas == STRATEGIES["chain"] and not chain.refine
+    wide = build_tracker(TrackerSpec(backend="classical-wide", options=cpu))
+    assert wide.deltas == STRATEGIES["mft"] and wide.fallback == "first"

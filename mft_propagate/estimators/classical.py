@@ -13,6 +13,7 @@ and resizes all three to the source grid.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Sequence
 
@@ -50,6 +51,11 @@ FALLBACK = "lowest-sigma"
 
 # ClassicalEstimator.refine: each frame's result re-estimated straight from the reference.
 REFINES = True
+
+# With every frame refined against the reference, gaps of 1, 4 and 16 frames (and the
+# reference) track as well as the paper's seven candidates on the evaluation scenes, for 4 pairs
+# a frame instead of 7; `best` keeps the paper's set.
+MFT_DELTAS = {"draft": (math.inf, 1, 4, 16), "standard": (math.inf, 1, 4, 16)}
 
 # --quality presets (settings by name; 'standard' is ClassicalConfig's defaults): draft runs
 # DIS one pyramid level coarser (a patch every 6 working pixels instead of 3, ~4x cheaper),
@@ -226,6 +232,8 @@ class ClassicalEstimator:
         # Mismatch relative to the local contrast: comparable between fur and grass.
         relative = cv2.blur(mismatch, (5, 5)) / source.contrast
         # Evidence adds up: a link half-failing both checks is as suspect as one failing either.
+        # The forward-backward part is averaged over 5x5 like the photometric one: a single
+        # inconsistent pixel inside a consistent surface is noise, not an occlusion.
         ratio = cv2.blur(fb_error / tolerance, (5, 5)) + relative / c.photometric_tolerance
         occlusion = 1.0 / (1.0 + np.exp(-c.sharpness * (ratio - 1.0)))
         occlusion[outside(forward, grid)] = 1.0

@@ -34,7 +34,8 @@ class EstimatorOptions:
 # `OCCLUSION_THRESHOLD: float` (the published threshold for MFT with that backend) and
 # `QUALITY: dict` (quality name -> that preset's settings; 'standard' is the backend's defaults),
 # and may define `FALLBACK` (MFT's choice where every candidate is occluded; default 'first')
-# and `REFINES = True` when its estimator has `refine` (types.RefiningEstimator).
+# and `REFINES = True` when its estimator has `refine` (types.RefiningEstimator), and
+# `MFT_DELTAS` (quality name -> MFT's frame gaps for the 'mft' strategy; default the paper's).
 BACKENDS: dict[str, str] = {
     "classical": "mft_propagate.estimators.classical",
     "classical-wide": "mft_propagate.estimators.classical_wide",
@@ -78,3 +79,10 @@ def backend_refines(name: str) -> bool:
     """Whether the backend's estimator refines tracked results against the reference
     (RefiningEstimator), known without building it (and so without its weights)."""
     return bool(getattr(_module(name), "REFINES", False))
+
+
+def mft_deltas(name: str, quality: str) -> tuple[float, ...] | None:
+    """The frame gaps of the 'mft' strategy for this backend and quality, None for the paper's
+    (1, 2, 4, 8, 16, 32 and the reference)."""
+    deltas = getattr(_module(name), "MFT_DELTAS", {}).get(quality)
+    return None if deltas is None else tuple(deltas)

@@ -16,6 +16,7 @@ from ..estimators.registry import (
     EstimatorOptions,
     build_estimator,
     occlusion_threshold,
+    mft_deltas,
     quality_settings,
     tracker_fallback,
 )
@@ -109,10 +110,11 @@ def build_tracker(spec: TrackerSpec, make_estimator: EstimatorMaker = build_esti
     for k, name in enumerate(spec.members):
         estimator = make_estimator(name, spec.member_options(name))
         threshold = spec.occlusion_threshold if k == 0 and spec.occlusion_threshold is not None else occlusion_threshold(name)
+        deltas = (mft_deltas(name, spec.quality) if spec.strategy == "mft" else None) or STRATEGIES[spec.strategy]
         trackers.append(
             MFT(
                 estimator,
-                deltas=STRATEGIES[spec.strategy],
+                deltas=deltas,
                 occlusion_threshold=threshold,
                 fallback=tracker_fallback(name),
                 refine=spec.strategy == "mft",  # 'chain' and 'direct' stay what their names say
