@@ -142,7 +142,8 @@ class _Frame:
 
 
 class ClassicalEstimator:
-    """DIS flow + forward-backward check; implements the Estimator and PairEstimator protocols.
+    """DIS flow + forward-backward check; implements the Estimator, PairEstimator and
+    RefiningEstimator protocols.
 
     Inputs (H, W, 3) uint8 RGB; outputs a PairFlow on the source grid, float32, on `device`.
     """
@@ -150,23 +151,12 @@ class ClassicalEstimator:
     def __init__(self, config: ClassicalConfig | None = None, device: str = "cpu") -> None:
         self.config = config or ClassicalConfig()
         self.device = resolve_device(device)
-        self._flow = DenseFlow(
-            PRESETS[self.config.preset],
-            self.config.variational_iterations,
-            self.config.patch_stride,
-            self.config.descent_iterations,
-            self.config.finest_scale,
-        )
+        c = self.config
+        self._flow = DenseFlow(PRESETS[c.preset], c.variational_iterations, c.patch_stride, c.descent_iterations, c.finest_scale)
         self._frames: FrameCache[_Frame] = FrameCache(self._prepare)
         # refine() runs in the tracker's thread while pairs() may run in a prefetching one: it
         # has its own DIS and frame cache (the reference stays in it, used every frame).
-        self._refine_flow = DenseFlow(
-            PRESETS[self.config.preset],
-            self.config.variational_iterations,
-            self.config.patch_stride,
-            self.config.descent_iterations,
-            self.config.finest_scale,
-        )
+        self._refine_flow = DenseFlow(PRESETS[c.preset], c.variational_iterations, c.patch_stride, c.descent_iterations, c.finest_scale)
         self._refine_frames: FrameCache[_Frame] = FrameCache(self._prepare, capacity=4)
         self._grids: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
 

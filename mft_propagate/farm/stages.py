@@ -21,7 +21,6 @@ from ..frames import FrameSource, open_source
 from ..output.atomic import remove_stale_temporaries
 from ..pipeline import ScaledFrames, TrackConfig, TrackSummary, run_track
 from ..tracking.build import build_tracker, members_of
-from ..tracking.mft import STRATEGIES
 from ..tracking.schedule import lefts_for, schedule
 from ..types import Estimator, PairFlow
 from .pair_cache import PairCache
@@ -180,12 +179,10 @@ class PairStage:
         self.reference = self._index(config.reference, "--ref")
         self.frames = ScaledFrames(self.source, config.scale)
         self.cache = PairCache.open(cache_dir, fingerprint(config, self.source), create=True)
-        self.deltas = STRATEGIES.get(config.strategy)
-        if self.deltas is None:
-            raise UsageError(f"unknown strategy '{config.strategy}'; choose one of: {', '.join(STRATEGIES)}.")
         spec = config.tracker_spec()
         members = members_of(build_tracker(spec))
         estimators = {name: member.estimator for name, member in zip(spec.members, members)}  # one per distinct backend
+        self.deltas = {name: spec.deltas(name) for name in estimators}  # each backend's own MFT gaps
         self.estimators = [CachedEstimator(self.cache, name, self.frames, inner) for name, inner in estimators.items()]
 
     def _index(self, number: int, what: str) -> int:
@@ -204,8 +201,8 @@ class PairStage:
             estimator.counts = counts
         for number in targets:
             t = self._index(number, "target frame")
-            lefts = lefts_for(t, self.reference, self.deltas)
             for estimator in self.estimators:
+                lefts = lefts_for(t, self.reference, self.deltas[estimator.backend])
                 # Decoded also when every pair is cached: only the frames' digests tell whether they still hold.
                 estimator.pairs([(left, self.frames[left]) for left in lefts], (t, self.frames[t]))
             if progress:
@@ -236,21 +233,20 @@ def compute_pairs(
 
 def missing_pairs(config: TrackConfig, cache: PairCache) -> list[tuple[str, int, int]]:
     """(backend, left, target) source frame numbers of the pairs the run of `config` needs that
-    `cache` lacks, in MFT's order."""
+    `cache` lacks, backend by backend, each in MFT's order."""
     shot = open_source(config.source, frames=config.frames, start_number=config.start_number)
     numbers = shot.frame_numbers
     if config.reference not in numbers:
         raise UsageError(
             f"--ref {config.reference} is outside the shot, whose frames are {numbers[0]}-{numbers[-1]}; choose a frame in that range."
         )
-    if config.strategy not in STRATEGIES:
-        raise UsageError(f"unknown strategy '{config.strategy}'; choose one of: {', '.join(STRATEGIES)}.")
-    plan = schedule(len(shot), numbers.index(config.reference), STRATEGIES[config.strategy])
+    spec = config.tracker_spec()
+    reference = numbers.index(config.reference)
     return [
         (backend, numbers[left], numbers[t])
-        for t, lefts in plan
-        for left in lefts
         for backend in member_backends(config)
+        for t, lefts in schedule(len(shot), reference, spec.deltas(backend))
+        for left in lefts
         if not cache.has(backend, numbers[left], numbers[t])
     ]
 

@@ -83,6 +83,14 @@ class TrackerSpec:
                 raise UsageError(f"--backend-option {key}: '{name}' is not a backend; use BACKEND.KEY with one of: {', '.join(sorted(BACKENDS))}.")
         return replace(self.options, extra=extra)
 
+    def deltas(self, backend: str) -> tuple[float, ...]:
+        """MFT's frame gaps for `backend` under this spec: the strategy's, or for 'mft' the
+        backend's own for this quality where it has one (registry.mft_deltas)."""
+        if self.strategy not in STRATEGIES:
+            raise UsageError(f"unknown strategy '{self.strategy}'; choose one of: {', '.join(STRATEGIES)}.")
+        own = mft_deltas(backend, self.quality) if self.strategy == "mft" else None
+        return own or STRATEGIES[self.strategy]
+
     def validate(self) -> None:
         """UsageError for a bad name or value, before anything is built."""
         if self.quality not in QUALITIES:
@@ -110,11 +118,10 @@ def build_tracker(spec: TrackerSpec, make_estimator: EstimatorMaker = build_esti
     for k, name in enumerate(spec.members):
         estimator = make_estimator(name, spec.member_options(name))
         threshold = spec.occlusion_threshold if k == 0 and spec.occlusion_threshold is not None else occlusion_threshold(name)
-        deltas = (mft_deltas(name, spec.quality) if spec.strategy == "mft" else None) or STRATEGIES[spec.strategy]
         trackers.append(
             MFT(
                 estimator,
-                deltas=deltas,
+                deltas=spec.deltas(name),
                 occlusion_threshold=threshold,
                 fallback=tracker_fallback(name),
                 refine=spec.strategy == "mft",  # 'chain' and 'direct' stay what their names say

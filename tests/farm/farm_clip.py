@@ -7,7 +7,6 @@ import av
 import numpy as np
 
 from mft_propagate.evaluation.scenes import SceneConfig, generate_scene
-from mft_propagate.tracking.mft import STRATEGIES, schedule
 
 N_FRAMES, HEIGHT, WIDTH, REFERENCE = 12, 48, 64, 3
 
@@ -24,5 +23,9 @@ def write_clip(path: Path, n_frames: int, height: int, width: int, seed: int) ->
     return path
 
 
-# every two-frame estimate MFT makes on the fixture clip with reference REFERENCE
-TOTAL_PAIRS = sum(len(lefts) for _, lefts in schedule(N_FRAMES, REFERENCE, STRATEGIES["mft"]))
+# Every two-frame estimate MFT makes on the fixture clip (12 frames, reference 3) with the
+# default backend's gaps (the reference, 1, 4, 16), counted by hand: forward, frame 4 has the
+# reference only (its gap-1 left is the reference), 5-7 the reference and t-1 (t-4 is before
+# the reference or is it), 8-11 the reference, t-1 and t-4; backward, frame 2 the reference,
+# 1 and 0 the reference and t+1.
+TOTAL_PAIRS = 1 + 2 * 3 + 3 * 4 + 1 + 2 * 2

@@ -15,7 +15,6 @@ from farm_clip import write_clip
 from mft_propagate.farm.pair_cache import PairCache
 from mft_propagate.output.exr import read_frame
 from mft_propagate.pipeline import TrackConfig, run_track
-from mft_propagate.tracking.mft import STRATEGIES, schedule
 
 N_FRAMES, REFERENCE = 24, 3
 
@@ -37,7 +36,9 @@ def test_a_killed_run_resumes_without_recomputing(tmp_path, assert_same_exrs) ->
     run.wait()
     frames_done = sorted(out.glob("*.exr"))
     pairs_done = sorted(cache.glob("classical/*.npy"))
-    total_pairs = sum(len(lefts) for _, lefts in schedule(N_FRAMES, REFERENCE, STRATEGIES["mft"]))
+    # The default backend's gaps (the reference, 1, 4, 16) on 24 frames from reference 3, by
+    # hand: forward 1 (frame 4) + 3 * 2 (5-7) + 11 * 3 (8-18) + 3 (19) + 4 * 4 (20-23), backward 1 + 2 + 2.
+    total_pairs = 1 + 3 * 2 + 11 * 3 + 3 + 4 * 4 + 1 + 2 + 2
     assert run.returncode == -signal.SIGKILL and 3 <= len(frames_done) < N_FRAMES and len(pairs_done) < total_pairs
     for path in frames_done:  # whatever the kill left in view is complete
         read_frame(path)
