@@ -25,6 +25,7 @@ from .tapvid import average_metrics, compute_tapvid_metrics, native_precision
 
 if TYPE_CHECKING:
     from ..estimators.registry import EstimatorOptions
+    from ..tracking.build import TrackerSpec
 
 
 class DenseTracker(Protocol):
@@ -65,19 +66,26 @@ class RowResult:
         return average_metrics(self.per_video.values())
 
 
-def _shared_estimators(options: EstimatorOptions | None):
-    """An estimator maker that builds each backend once (missing weights stop the run before it
-    starts) and hands the same estimator to every row that uses that backend."""
+def _rows(labelled: Sequence[tuple[str, str, TrackerSpec]], occlusion_threshold: float | None) -> list[TrackerRow]:
+    """One row per (base, strategy label, spec). Each spec is built once here, so bad settings
+    or missing weights stop the run before it starts; each backend's estimator is built once
+    and shared by every row that uses it (the specs share their options)."""
     from ..estimators.registry import build_estimator
+    from ..tracking.build import build_tracker
 
     built: dict[str, object] = {}
 
-    def make(name: str, member_options: EstimatorOptions):
+    def make_estimator(name: str, member_options: EstimatorOptions):
         if name not in built:
             built[name] = build_estimator(name, member_options)
         return built[name]
 
-    return make
+    rows = []
+    for base, strategy, spec in labelled:
+        threshold = build_tracker(spec, make_estimator).occlusion_threshold
+        make = lambda spec=spec: build_tracker(spec, make_estimator)
+        rows.append(TrackerRow(base, strategy, make, threshold if occlusion_threshold is None else occlusion_threshold))
+    return rows
 
 
 def mft_rows(
@@ -95,17 +103,15 @@ def mft_rows(
     Raises UsageError for unknown backends or strategies, or missing weights.
     """
     from ..estimators.registry import EstimatorOptions
-    from ..tracking.build import TrackerSpec, build_tracker
+    from ..tracking.build import TrackerSpec
 
-    make_estimator = _shared_estimators(options)
-    rows = []
-    for backend in backends:
-        for strategy in strategies:
-            spec = TrackerSpec(backend=backend, quality=quality, strategy=strategy, options=options or EstimatorOptions())
-            threshold = build_tracker(spec, make_estimator).occlusion_threshold  # validates before any row runs
-            make = lambda spec=spec: build_tracker(spec, make_estimator)
-            rows.append(TrackerRow(backend, strategy, make, threshold if occlusion_threshold is None else occlusion_threshold))
-    return rows
+    options = options or EstimatorOptions()
+    specs = [
+        (backend, strategy, TrackerSpec(backend=backend, quality=quality, strategy=strategy, options=options))
+        for backend in backends
+        for strategy in strategies
+    ]
+    return _rows(specs, occlusion_threshold)
 
 
 def ensemble_rows(
@@ -123,19 +129,15 @@ def ensemble_rows(
     an unknown strategy or backend, or missing weights.
     """
     from ..estimators.registry import EstimatorOptions
-    from ..tracking.build import TrackerSpec, build_tracker
+    from ..tracking.build import TrackerSpec
 
-    make_estimator = _shared_estimators(options)
-    rows = []
-    for pair in pairs:
-        for strategy in strategies:
-            spec = TrackerSpec(
-                backend="ensemble", quality=quality, ensemble=pair, ensemble_strategy=strategy, options=options or EstimatorOptions()
-            )
-            threshold = build_tracker(spec, make_estimator).occlusion_threshold
-            make = lambda spec=spec: build_tracker(spec, make_estimator)
-            rows.append(TrackerRow("+".join(spec.members), strategy, make, threshold if occlusion_threshold is None else occlusion_threshold))
-    return rows
+    options = options or EstimatorOptions()
+    specs = [
+        TrackerSpec(backend="ensemble", quality=quality, ensemble=pair, ensemble_strategy=strategy, options=options)
+        for pair in pairs
+        for strategy in strategies
+    ]
+    return _rows([("+".join(spec.members), spec.ensemble_strategy, spec) for spec in specs], occlusion_threshold)
 
 
 def scene_name(config: SceneConfig) -> str:
