@@ -67,6 +67,22 @@ def test_prefetcher_feeds_mft_the_same_results(threaded):
     assert sorted(inner.calls) == sorted(planned)
 
 
+@pytest.mark.parametrize("threaded", [True, False])
+def test_the_prefetcher_serves_a_plain_callable_estimator(threaded):
+    # _Counting has no pairs(): the tracker must still take its pairs from the prefetcher, so a
+    # prefetcher that cannot serve them stops the run.
+    class Refusing(PairPrefetcher):
+        def pairs(self, sources, target):
+            raise RuntimeError("served by the prefetcher")
+
+    frames = [np.full((8, 10, 3), i, np.uint8) for i in range(6)]
+    tracker = MFT(_Counting(), occlusion_threshold=0.5)
+    tracker.estimator = Refusing(_Counting(), frames, schedule(len(frames), 0, tracker.deltas), threaded=threaded)
+    with pytest.raises(RuntimeError, match="served by the prefetcher"):
+        list(tracker.track(frames, reference=0))
+    tracker.estimator.close()
+
+
 def test_prefetcher_hands_refine_through_only_when_the_estimator_has_it():
     class Refining(_Counting):
         def refine(self, reference, target, result):

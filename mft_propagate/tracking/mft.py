@@ -55,11 +55,14 @@ class MFT:
         self.refine = refine
         self.deltas = normalise_deltas(deltas)
         self.occlusion_threshold = float(occlusion_threshold)
-        self._batched = hasattr(estimator, "pairs") and hasattr(estimator, "reset")
         self._horizon = max_finite_delta(self.deltas)
         self._keeps_reference = math.inf in self.deltas
         # frame index -> (image, (4, H, W) result block) still needed by later frames of this pass
         self._memory: dict[int, tuple[np.ndarray, torch.Tensor]] = {}
+
+    @property
+    def _batched(self) -> bool:
+        return hasattr(self.estimator, "pairs") and hasattr(self.estimator, "reset")
 
     @property
     def stored_frames(self) -> list[int]:
@@ -80,7 +83,7 @@ class MFT:
         (`stored_frames`) until the shot ends or the generator is closed.
         """
         plan = schedule(len(frames), reference, self.deltas)
-        if self._batched:
+        if self._batched:  # read per shot: a driver (the pipeline's prefetcher) may be set after construction
             self.estimator.reset()
         reference_image = _checked(frames[reference], reference, None)
         height, width = reference_image.shape[:2]
