@@ -2,14 +2,15 @@
 consistency check, no weights and no GPU.
 
 Per pair it computes the forward flow source->target and the backward flow target->source
-on an internal grid (the frame shrunk to at most `max_side` pixels; DIS is coarse-to-fine, so
-this loses little and keeps 7 pairs per frame affordable), then
+on an internal grid (the frame shrunk to at most `max_side` pixels) at DIS's finest pyramid
+level, then
     - occlusion: a logistic of the evidence against the link: the forward-backward error over
       a tolerance that grows with the flow length, plus the photometric mismatch of the
       warped target relative to the local contrast; 1 where the flow leaves the image;
     - sigma: a floor plus the locally averaged forward-backward error and the photometric
       error expressed in pixels (divided by the local image gradient),
-and resizes all three to the source grid.
+and resizes all three to the source grid. `refine` computes the same for reference -> frame
+with DIS started from MFT's tracked result, which MFT lets compete as one more candidate.
 """
 from __future__ import annotations
 
@@ -45,7 +46,7 @@ from .registry import EstimatorOptions
 # logistic's tails over long chains.
 OCCLUSION_THRESHOLD = 0.5
 
-# The sigma ranks chains by their actual error (Spearman 0.63 on real-texture scenes), also
+# The sigma ranks chains by their actual error (Spearman 0.63 on real-photograph scenes), also
 # where every chain is occluded: MFT takes the most certain one there, not the direct flow.
 FALLBACK = "lowest-sigma"
 
