@@ -69,6 +69,7 @@ def fingerprint(config: TrackConfig, source: FrameSource) -> dict:
     from (pair_cache), which tells exactly which pairs a re-rendered source invalidates without
     reading the whole shot whenever a task opens the cache.
     """
+    spec = config.tracker_spec()
     return {
         "source": str(Path(source.path).resolve()),
         "frame_count": len(source),
@@ -76,7 +77,7 @@ def fingerprint(config: TrackConfig, source: FrameSource) -> dict:
         "size": [source.width, source.height],
         "backends": member_backends(config),
         # each backend's settings as built: its quality preset with the user's options on top
-        "settings": {name: config.tracker_spec().member_options(name).extra for name in member_backends(config)},
+        "settings": {name: spec.member_options(name).extra for name in spec.members},
         "precision": config.precision,
         "scale": config.scale,
     }

@@ -160,10 +160,8 @@ class CandidateSelector:
         """A selected (4, H, W) result with one more candidate folded in, in place: `direct`, an
         estimate reference -> target on the reference grid (an estimator's refinement of `best`
         against the reference); it wins pixels by the selection rule, as the last candidate."""
-        candidate = as_block(direct, out=self._candidate)
-        if candidate.data_ptr() != self._candidate.data_ptr():
-            self._candidate.copy_(candidate)
-        self._fold(self._candidate, best, first=True)  # the rule reads occlusion and sigma only
+        # The rule only reads the candidate, so a view of adjacent fields serves as well as a copy.
+        self._fold(as_block(direct, out=self._candidate), best, first=True)
         self._occlude_outside(best)
         return best
 
