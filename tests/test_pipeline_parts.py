@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 import torch
 
-from mft_propagate.pipeline import PairPrefetcher, to_source_resolution
+from mft_propagate.output.resample import to_source_resolution
+from mft_propagate.pipeline.prefetch import PairPrefetcher
 from mft_propagate.tracking.mft import MFT, schedule
 from mft_propagate.types import PairFlow
 

@@ -31,10 +31,19 @@ def path_argument(what: str) -> Callable[[str], Path]:
     return convert
 
 
-def add_compression_option(parser: argparse.ArgumentParser) -> None:
-    """--compression, listing exactly the EXR compressions the writer accepts."""
-    from ..output.exr import COMPRESSIONS
+def add_output_options(parser: argparse.ArgumentParser) -> None:
+    """--compression (exactly the EXR compressions the writer accepts) and --layers."""
+    from ..output.exr import COMPRESSIONS, LAYERS
 
     parser.add_argument(
-        "--compression", default="zip", choices=tuple(COMPRESSIONS), help="lossless EXR compression (default zip)"
+        "--compression",
+        default="zip",
+        choices=tuple(COMPRESSIONS),
+        help="lossless EXR compression: zip (default, read everywhere), zstd (about half the CPU time and size, read by OpenEXR 3.5+ only), zips, piz, rle, none",
+    )
+    parser.add_argument(
+        "--layers",
+        default=",".join(LAYERS),
+        metavar="LIST",
+        help=f"EXR layers to write, comma-separated (default all: {','.join(LAYERS)}); e.g. 'stmap' for a warp in Nuke, 'flow,occlusion' without the STMap and variance",
     )

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from ..errors import UsageError
-from .arguments import add_compression_option, path_argument
+from .arguments import add_output_options, path_argument
 from .track import add_tracking_options, config_from_args
 
 TARGETS_HELP = "target frames A..B whose pairs to compute (source numbers; their earlier frames may lie outside); default all"
@@ -39,7 +39,7 @@ def register(subparsers) -> None:
     chain.add_argument("--out", type=path_argument("--out"), required=True, metavar="DIR", help="output folder for the EXR sequence")
     chain.add_argument("--overwrite", action="store_true", help="replace output files that already exist")
     chain.add_argument("--resume", action="store_true", help="keep the EXRs that are already complete (a retried task)")
-    add_compression_option(chain)
+    add_output_options(chain)
     chain.set_defaults(run=run_chain)
 
     plan = subparsers.add_parser(
@@ -52,7 +52,7 @@ def register(subparsers) -> None:
     plan.add_argument("--chunk", type=int, required=True, metavar="K", help="target frames per pair task")
     plan.add_argument("--out", type=path_argument("--out"), metavar="DIR", help="output folder of the chain task (default ./<name>_flows)")
     plan.add_argument("--cache", type=path_argument("--cache"), metavar="DIR", help="pair cache folder, visible to every task (default OUT/.mft-pairs)")
-    add_compression_option(plan)
+    add_output_options(plan)
     plan.add_argument("--json", type=path_argument("--json"), metavar="FILE", help="write the plan as JSON to FILE instead of printing it")
     plan.set_defaults(run=run_plan)
 
@@ -115,6 +115,7 @@ def _forwarded_options(args: argparse.Namespace) -> list[str]:
 
 def run_plan(args: argparse.Namespace) -> int:
     from ..farm.plan import make_plan
+    from ..output.exr import LAYERS
     from ..farm.stages import default_cache, target_frames
     from ..frames import open_source
     from ..output.atomic import atomic_write
@@ -128,8 +129,10 @@ def run_plan(args: argparse.Namespace) -> int:
     if shot is not None and not shot[0] <= config.reference <= shot[1]:
         raise UsageError(f"--ref {config.reference} is outside --frames {args.frames}; choose a reference frame inside the shot.")
     targets = target_frames(config, shot)
-    chain_options = (["--frames", args.frames] if args.frames else []) + (
-        ["--compression", args.compression] if args.compression != "zip" else []
+    chain_options = (
+        (["--frames", args.frames] if args.frames else [])
+        + (["--compression", args.compression] if args.compression != "zip" else [])
+        + (["--layers", ",".join(config.layers)] if config.layers != tuple(LAYERS) else [])
     )
     plan = make_plan(
         config.source,

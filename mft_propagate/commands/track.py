@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UsageError
-from .arguments import add_compression_option, path_argument
+from .arguments import add_output_options, path_argument
 
 
 def parse_frame_range(text: str) -> tuple[int, int]:
@@ -87,7 +87,7 @@ def register(subparsers) -> None:
     parser.add_argument("--out", type=path_argument("--out"), required=True, metavar="DIR", help="output folder for the EXR sequence")
     parser.add_argument("--overwrite", action="store_true", help="replace output files that already exist")
     parser.add_argument("--no-overlap", dest="overlap", action="store_false", help="run decoding, estimation, chaining and writing one after another")
-    add_compression_option(parser)
+    add_output_options(parser)
     parser.add_argument(
         "--resume",
         action="store_true",
@@ -99,6 +99,7 @@ def register(subparsers) -> None:
 
 def config_from_args(args: argparse.Namespace):
     """The TrackConfig the tracking options describe."""
+    from ..output.exr import layer_names
     from ..pipeline import TrackConfig
 
     return TrackConfig(
@@ -120,6 +121,7 @@ def config_from_args(args: argparse.Namespace):
         overwrite=getattr(args, "overwrite", False),
         overlap=getattr(args, "overlap", True),
         compression=getattr(args, "compression", "zip"),
+        layers=layer_names(getattr(args, "layers", None)),
         resume=getattr(args, "resume", False),
         backend_options=parse_backend_options(args.backend_option),
     )

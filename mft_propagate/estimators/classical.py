@@ -246,7 +246,12 @@ def build(options: EstimatorOptions) -> ClassicalEstimator:
     """The classical estimator for the given options (extra: any ClassicalConfig field by name;
     options.scale lowers max_side)."""
     config = config_from_extra(ClassicalConfig, options.extra, "classical")
-    return ClassicalEstimator(replace(config, max_side=scaled_side(config.max_side, options.scale)), options.device)
+    return ClassicalEstimator(replace(config, max_side=working_side(options)), options.device)
+
+
+def working_side(options: EstimatorOptions) -> int:
+    """The longest side of the grid the estimator built from `options` computes flows on."""
+    return scaled_side(config_from_extra(ClassicalConfig, options.extra, "classical").max_side, options.scale)
 
 
 def _length(x: np.ndarray, y: np.ndarray) -> np.ndarray:

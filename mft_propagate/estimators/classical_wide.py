@@ -247,4 +247,9 @@ class WideEstimator:
 def build(options: EstimatorOptions) -> WideEstimator:
     """The classical-wide estimator (extra: any WideConfig field by name; options.scale lowers max_side)."""
     config = config_from_extra(WideConfig, options.extra, "classical-wide")
-    return WideEstimator(replace(config, max_side=scaled_side(config.max_side, options.scale)), options.device)
+    return WideEstimator(replace(config, max_side=working_side(options)), options.device)
+
+
+def working_side(options: EstimatorOptions) -> int:
+    """The longest side of the grid the estimator built from `options` matches on."""
+    return scaled_side(config_from_extra(WideConfig, options.extra, "classical-wide").max_side, options.scale)

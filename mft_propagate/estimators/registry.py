@@ -35,7 +35,9 @@ class EstimatorOptions:
 # `QUALITY: dict` (quality name -> that preset's settings; 'standard' is the backend's defaults),
 # and may define `FALLBACK` (MFT's choice where every candidate is occluded; default 'first')
 # and `REFINES = True` when its estimator has `refine` (types.RefiningEstimator), and
-# `MFT_DELTAS` (quality name -> MFT's frame gaps for the 'mft' strategy; default the paper's).
+# `MFT_DELTAS` (quality name -> MFT's frame gaps for the 'mft' strategy; default the paper's),
+# and `working_side(options) -> int` where the backend estimates on a grid whose longer side is
+# capped (the classical ones), so the pipeline can track on that grid.
 BACKENDS: dict[str, str] = {
     "classical": "mft_propagate.estimators.classical",
     "classical-wide": "mft_propagate.estimators.classical_wide",
@@ -86,3 +88,10 @@ def mft_deltas(name: str, quality: str) -> tuple[float, ...] | None:
     (1, 2, 4, 8, 16, 32 and the reference)."""
     deltas = getattr(_module(name), "MFT_DELTAS", {}).get(quality)
     return None if deltas is None else tuple(deltas)
+
+
+def working_side(name: str, options: EstimatorOptions) -> int | None:
+    """The longest side, in pixels, of the grid this backend estimates on with these options
+    (its cap, lowered by options.scale), or None when it estimates at the frames' own size."""
+    side = getattr(_module(name), "working_side", None)
+    return None if side is None else int(side(options))

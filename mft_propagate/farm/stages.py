@@ -19,7 +19,7 @@ from ..errors import UsageError
 from ..estimators.registry import EstimatorOptions, backend_refines, build_estimator
 from ..frames import FrameSource, open_source
 from ..output.atomic import remove_stale_temporaries
-from ..pipeline import ScaledFrames, TrackConfig, TrackSummary, run_track
+from ..pipeline import ScaledFrames, TrackConfig, TrackSummary, run_track, shot_frames
 from ..tracking.build import build_tracker, members_of
 from ..tracking.schedule import lefts_for, schedule
 from ..types import Estimator, PairFlow
@@ -178,7 +178,7 @@ class PairStage:
         self.config = config
         self.source = open_source(config.source, start_number=config.start_number)
         self.reference = self._index(config.reference, "--ref")
-        self.frames = ScaledFrames(self.source, config.scale)
+        self.frames = shot_frames(self.source, config)
         self.cache = PairCache.open(cache_dir, fingerprint(config, self.source), create=True)
         spec = config.tracker_spec()
         members = members_of(build_tracker(spec))

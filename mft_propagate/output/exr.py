@@ -10,6 +10,7 @@ Single-part scanline EXR, data window = display window = the shot's size, channe
 
 and header attributes (all strings except the two frame numbers, which are ints; floats
 are written as strings, e.g. '0.02', so every reader shows them unrounded): see ATTRIBUTES.
+A run may write only some layers (`--layers`, LAYERS); `mftPropagate/layers` lists them.
 """
 from __future__ import annotations
 
@@ -39,6 +40,14 @@ CHANNELS: dict[str, type] = {
     "stmap.G": np.float32,
     "stmap.A": np.float16,
 }
+# The layers a run can write (--layers), by their channels. The ensemble's channel goes with
+# the flow it explains.
+LAYERS: dict[str, tuple[str, ...]] = {
+    "flow": ("flow.u", "flow.v"),
+    "occlusion": ("occlusion.Y",),
+    "variance": ("variance.Y",),
+    "stmap": ("stmap.R", "stmap.G", "stmap.A"),
+}
 # Only in an ensemble's output: 0 where tracker A supplied the position, 1 where tracker B did.
 ENSEMBLE_CHANNEL = "ensemble.source"
 # Lossless methods only: a lossy codec would change the flows themselves.
@@ -48,6 +57,8 @@ COMPRESSIONS = {
     "zips": OpenEXR.ZIPS_COMPRESSION,
     "zip": OpenEXR.ZIP_COMPRESSION,
     "piz": OpenEXR.PIZ_COMPRESSION,
+    # Faster and smaller than ZIP, but only OpenEXR 3.5 (2025) and newer read it.
+    "zstd": OpenEXR.ZSTD_COMPRESSION,
 }
 # FrameInfo field -> (header attribute after PREFIX, its type). The first six are in every
 # file; the others are left out where FrameInfo has None (files of older versions lack them).
@@ -64,6 +75,7 @@ ATTRIBUTES: dict[str, tuple[str, type]] = {
     "precision": ("precision", str),
     "frame_range": ("frameRange", str),
     "backend_settings": ("backendSettings", str),
+    "layers": ("layers", str),
     "content_digest": ("contentDigest", str),
 }
 REQUIRED = ("version", "reference_frame", "frame", "backend", "source", "occlusion_threshold")
@@ -73,6 +85,18 @@ _KINDS = {int: "an integer", float: "a finite number", str: "a string"}
 def frame_path(out_dir: str | os.PathLike, name: str, frame_number: int) -> Path:
     """OUT/<name>.<frame>.exr with the frame number zero-padded to at least 4 digits."""
     return Path(out_dir) / f"{name}.{frame_number:04d}.exr"
+
+
+def layer_names(text: str | None) -> tuple[str, ...]:
+    """The layers of a comma-separated list (None: all of LAYERS), in LAYERS order; UsageError
+    for an unknown or empty list."""
+    if text is None:
+        return tuple(LAYERS)
+    names = {name.strip() for name in text.split(",") if name.strip()}
+    unknown = sorted(names - set(LAYERS))
+    if unknown or not names:
+        raise UsageError(f"--layers '{text}' must list some of: {', '.join(LAYERS)}.")
+    return tuple(name for name in LAYERS if name in names)
 
 
 def _header(frame: FlowFrame, compression: str) -> dict:
@@ -90,20 +114,21 @@ def _header(frame: FlowFrame, compression: str) -> dict:
 
 def _channels(frame: FlowFrame) -> dict[str, np.ndarray]:
     def plane(t: torch.Tensor, dtype: type) -> np.ndarray:
-        return np.ascontiguousarray(t.detach().cpu().numpy().astype(dtype))
+        return np.ascontiguousarray(t.detach().cpu().numpy().astype(dtype, copy=False))
 
     result = frame.result
-    planes = {
-        "flow.u": result.flow[0],
-        "flow.v": result.flow[1],
-        "occlusion.Y": result.occlusion[0],
-        "variance.Y": result.sigma[0].double().square(),
-        "stmap.R": frame.stmap[0],
-        "stmap.G": frame.stmap[1],
-        "stmap.A": frame.stmap_alpha[0],
-    }
-    channels = {name: plane(planes[name], dtype) for name, dtype in CHANNELS.items()}
-    if frame.position_source is not None:
+    planes = {}
+    for layer in layer_names(frame.info.layers):
+        if layer == "stmap":
+            planes.update({"stmap.R": frame.stmap[0], "stmap.G": frame.stmap[1], "stmap.A": frame.stmap_alpha[0]})
+        elif layer == "flow":
+            planes.update({"flow.u": result.flow[0], "flow.v": result.flow[1]})
+        elif layer == "occlusion":
+            planes["occlusion.Y"] = result.occlusion[0]
+        else:
+            planes["variance.Y"] = result.sigma[0].double().square()
+    channels = {name: plane(planes[name], dtype) for name, dtype in CHANNELS.items() if name in planes}
+    if frame.position_source is not None and "flow.u" in planes:
         channels[ENSEMBLE_CHANNEL] = plane(frame.position_source[0], np.float16)
     return channels
 
@@ -191,12 +216,13 @@ def read_frame(path: str | os.PathLike) -> FlowFrame:
     try:
         spec = image.spec()
         names = list(spec.channelnames)
-        missing = [name for name in CHANNELS if name not in names]
+        ours = [name for name in CHANNELS if name in names]
+        info = frame_info({a.name: a.value for a in spec.extra_attribs}, path) if ours else None
+        missing = [name for layer in layer_names(info.layers if info else None) for name in LAYERS[layer] if name not in names]
         if missing:
             raise UsageError(
                 f"{path} lacks the channel(s) {', '.join(missing)}; it is not an mft-propagate flow file."
             )
-        info = frame_info({a.name: a.value for a in spec.extra_attribs}, path)
         pixels = image.read_image(0, 0, 0, spec.nchannels, "float")
         if pixels is None:
             raise UsageError(f"{path} is damaged ({one_line(image.geterror())}); write it again.")
@@ -207,10 +233,12 @@ def read_frame(path: str | os.PathLike) -> FlowFrame:
     def tensor(*channels: str) -> torch.Tensor:
         return planes[[names.index(c) for c in channels]].float().contiguous()
 
-    result = PairFlow(
-        flow=tensor("flow.u", "flow.v"),
-        occlusion=tensor("occlusion.Y"),
-        sigma=tensor("variance.Y").clamp_min(0.0).sqrt(),
-    )
+    layers = layer_names(info.layers)
+    result = None
+    if "flow" in layers and "occlusion" in layers:
+        # Without the variance layer the precision is unknown: sigma is infinite.
+        sigma = tensor("variance.Y").clamp_min(0.0).sqrt() if "variance" in layers else torch.full((1, spec.height, spec.width), math.inf)
+        result = PairFlow(flow=tensor("flow.u", "flow.v"), occlusion=tensor("occlusion.Y"), sigma=sigma)
+    stmap, alpha = (tensor("stmap.R", "stmap.G"), tensor("stmap.A")) if "stmap" in layers else (None, None)
     position_source = tensor(ENSEMBLE_CHANNEL) if ENSEMBLE_CHANNEL in names else None
-    return FlowFrame(result, tensor("stmap.R", "stmap.G"), tensor("stmap.A"), info, position_source)
+    return FlowFrame(result, stmap, alpha, info, position_source, (spec.height, spec.width))

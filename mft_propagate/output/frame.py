@@ -8,6 +8,7 @@ import torch
 
 from .. import __version__
 from ..types import PairFlow
+from .resample import labels_to_grid, to_source_resolution
 from .stmap import compute_stmap
 
 
@@ -23,7 +24,8 @@ class FrameInfo:
 
     The run's other settings that change the output (None in files that do not record them,
     e.g. those of older versions): quality, strategy, scale, precision; frame_range 'A-B', the
-    source frames tracked; backend_settings, JSON of each backend's effective settings.
+    source frames tracked; backend_settings, JSON of each backend's effective settings;
+    layers, the EXR layers written, comma-separated (output.exr.LAYERS; None: all of them).
     content_digest: a digest of the decoded source frames this frame's result depends on (the
     reference through this frame), so that a changed source is never taken for a finished one.
     """
@@ -40,6 +42,7 @@ class FrameInfo:
     precision: str | None = None
     frame_range: str | None = None
     backend_settings: str | None = None
+    layers: str | None = None
     content_digest: str | None = None
 
     def run_settings(self) -> dict[str, Any]:
@@ -60,27 +63,48 @@ class FlowFrame:
         - stmap_alpha: (1, H, W) float32 in [0, 1] on this frame's grid
         - position_source: ensembles only, (1, H, W) float32 on the reference grid, 0 where
           tracker A supplied the position, 1 where tracker B did; None otherwise
+        - result is None in a file written without the flow, occlusion or variance layer,
+          stmap and stmap_alpha are None in one written without the stmap layer (--layers)
     """
 
-    result: PairFlow
-    stmap: torch.Tensor
-    stmap_alpha: torch.Tensor
+    result: PairFlow | None
+    stmap: torch.Tensor | None
+    stmap_alpha: torch.Tensor | None
     info: FrameInfo
     position_source: torch.Tensor | None = None
+    size: tuple[int, int] = (0, 0)
+
+    def __post_init__(self) -> None:
+        if self.size == (0, 0):
+            known = self.result.flow if self.result is not None else self.stmap
+            if known is None:
+                raise ValueError("a FlowFrame holds the flow or the STMap layer, or both")
+            self.size = tuple(known.shape[-2:])
 
     @classmethod
-    def from_result(cls, result: PairFlow, info: FrameInfo) -> "FlowFrame":
-        """The frame to write for an MFT result: computes the STMap layer (on the result's
-        device) and moves everything to the CPU."""
-        stmap, alpha = compute_stmap(result.flow, result.occlusion, info.occlusion_threshold)
-        source = getattr(result, "position_source", None)
-        plain = PairFlow(result.flow, result.occlusion, result.sigma).to("cpu")
-        return cls(plain, stmap.cpu(), alpha.cpu(), info, None if source is None else source.cpu())
+    def from_result(cls, result: PairFlow, info: FrameInfo, size: tuple[int, int] | None = None) -> "FlowFrame":
+        """The frame to write for an MFT result, on the CPU: the result brought to the output
+        grid `size` = (H, W) (None: the result's own) and the STMap layer, each computed only
+        when info.layers asks for it (on the result's device)."""
+        from .exr import layer_names  # exr imports this module
+
+        layers = layer_names(info.layers)
+        size = tuple(size) if size is not None else (result.height, result.width)
+        stmap = alpha = None
+        if "stmap" in layers:
+            stmap, alpha = compute_stmap(result.flow, result.occlusion, info.occlusion_threshold, size)
+            stmap, alpha = stmap.cpu(), alpha.cpu()
+        plain = source = None
+        if {"flow", "occlusion", "variance"} & set(layers):
+            plain = to_source_resolution(PairFlow(result.flow, result.occlusion, result.sigma), *size).to("cpu")
+            source = getattr(result, "position_source", None)
+            source = None if source is None else labels_to_grid(source, *size).cpu()
+        return cls(plain, stmap, alpha, info, source, size)
 
     @property
     def height(self) -> int:
-        return self.result.height
+        return self.size[0]
 
     @property
     def width(self) -> int:
-        return self.result.width
+        return self.size[1]

@@ -7,6 +7,7 @@ found by splatting each reference pixel's own coordinates to where it lands.
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 
 from ..splat import closing, fill_holes, splat, visibility
 
@@ -98,7 +99,17 @@ def reference_coordinates(
     share = visible_area / torch.minimum(all_area, coverage).clamp_min(MIN_WEIGHT)
     alpha = torch.where(all_area > MIN_WEIGHT, coverage * share.clamp(0.0, 1.0), torch.zeros_like(coverage))
     coords = torch.where(visible_weight > MIN_WEIGHT, visible_xy / visible_weight.clamp_min(MIN_WEIGHT), grid)
-    return coords, alpha
+    return coords, _held_inside(coords, alpha)
+
+
+def _held_inside(coords: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
+    """alpha with 0 wherever the pixel at coords (2, H, W), a pixel-sized square around them,
+    no longer overlaps the reference's area [-0.5, W - 0.5] x [-0.5, H - 0.5]: such a pixel
+    shows nothing of the reference, whatever the averages of what landed on it say (a pixel
+    at the reference's edge that overlaps it keeps its soft alpha)."""
+    height, width = coords.shape[-2:]
+    inside = (coords[0] > -1.0) & (coords[0] < width) & (coords[1] > -1.0) & (coords[1] < height)
+    return torch.where(inside, alpha, torch.zeros_like(alpha))
 
 
 def pixels_to_stmap(coords: torch.Tensor) -> torch.Tensor:
@@ -120,9 +131,39 @@ def stmap_to_pixels(stmap: torch.Tensor) -> torch.Tensor:
 
 
 def compute_stmap(
-    flow: torch.Tensor, occlusion: torch.Tensor, occlusion_threshold: float
+    flow: torch.Tensor, occlusion: torch.Tensor, occlusion_threshold: float, size: tuple[int, int] | None = None
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The EXR's STMap layer from an MFT result: (stmap (2, H, W) float32 Nuke (s, t),
-    alpha (1, H, W) float32 in [0, 1]) on the frame grid; see reference_coordinates()."""
+    """The EXR's STMap layer from an MFT result: (stmap (2, H', W') float32 Nuke (s, t),
+    alpha (1, H', W') float32 in [0, 1]) on the frame grid; see reference_coordinates().
+
+    size: (H', W') of the output grid when the result was tracked on a smaller one (flow and
+    occlusion (·, h, w) on the tracking grid); the inverse is found on the tracking grid and
+    resampled (coordinates_to_grid), which costs a fraction of inverting at the output size
+    and is as precise as the flow it comes from.
+    """
     coords, alpha = reference_coordinates(flow, occlusion, occlusion_threshold)
+    if size is not None and tuple(size) != tuple(coords.shape[-2:]):
+        coords = coordinates_to_grid(coords, *size)
+        alpha = _held_inside(coords, F.interpolate(alpha[None], size=size, mode="bilinear", align_corners=False)[0])
     return pixels_to_stmap(coords), alpha
+
+
+def coordinates_to_grid(coords: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """Reference positions (2, h, w) of a frame's pixels on a (h, w) grid, in pixels of a
+    (h, w) reference, brought to a (height, width) frame and reference: each pixel's offset
+    from its own position is resampled bilinearly (so the borders, where an edge offset is
+    repeated, keep the identity exact) and scaled, as flows are (output.resample)."""
+    h, w = coords.shape[-2:]
+    sx, sy = width / w, height / h
+
+    def grid(n: int, m: int) -> tuple[torch.Tensor, torch.Tensor]:
+        return (
+            torch.arange(m, dtype=torch.float32, device=coords.device).view(1, m),
+            torch.arange(n, dtype=torch.float32, device=coords.device).view(n, 1),
+        )
+
+    xs, ys = grid(h, w)
+    offset = torch.stack([coords[0] - xs, coords[1] - ys])
+    up = F.interpolate(offset[None], size=(height, width), mode="bilinear", align_corners=False)[0]
+    big_x, big_y = grid(height, width)
+    return torch.stack([big_x + up[0] * sx, big_y + up[1] * sy])

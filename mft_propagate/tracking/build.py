@@ -19,6 +19,7 @@ from ..estimators.registry import (
     mft_deltas,
     quality_settings,
     tracker_fallback,
+    working_side,
 )
 from ..types import Estimator
 from .ensemble import STRATEGIES as ENSEMBLE_STRATEGIES
@@ -90,6 +91,13 @@ class TrackerSpec:
             raise UsageError(f"unknown strategy '{self.strategy}'; choose one of: {', '.join(STRATEGIES)}.")
         own = mft_deltas(backend, self.quality) if self.strategy == "mft" else None
         return own or STRATEGIES[self.strategy]
+
+    def working_side(self) -> int | None:
+        """The longest side of the grid the tracker needs its frames at: the largest of its
+        members' working grids (registry.working_side), None when a member works at the
+        frames' own size."""
+        sides = [working_side(name, self.member_options(name)) for name in self.members]
+        return None if None in sides else max(sides)
 
     def validate(self) -> None:
         """UsageError for a bad name or value, before anything is built."""
