@@ -25,7 +25,8 @@ from .evaluation.scenes import SceneConfig, render_frames
 @dataclass
 class RunFigures:
     """One measured run: frames/s end to end, seconds per stage (summed over each stage's own
-    thread, so with overlap they add up to more than the wall time), peak RSS in MiB."""
+    thread, so with overlap they add up to more than the wall time), peak RSS in MiB, the
+    process's CPU seconds and the writing stage's share of them, MB of EXR per frame."""
 
     backend: str
     overlap: bool
@@ -36,6 +37,16 @@ class RunFigures:
     peak_rss_mib: float
     quality: str = "standard"
     scale: float = 1.0
+    compression: str = "zip"
+    layers: str = "flow,occlusion,variance,stmap"
+    cpu_seconds: float = 0.0
+    writing_cpu_seconds: float = 0.0
+    mb_per_frame: float = 0.0
+
+    @property
+    def writing_share(self) -> float:
+        """The writing stage's share of the run's CPU time."""
+        return self.writing_cpu_seconds / max(self.cpu_seconds, 1e-9)
 
 
 def write_generated_shot(path: Path, height: int, width: int, n_frames: int, seed: int = 7) -> Path:
@@ -59,9 +70,11 @@ def measure(
     scale: float = 1.0,
     frames: str | None = None,
     quality: str = "standard",
+    compression: str = "zip",
+    layers: str = "flow,occlusion,variance,stmap",
 ) -> RunFigures:
     """Run the main job in a child process and collect its figures."""
-    command = [sys.executable, "-m", "mft_propagate.benchmark", str(source), str(out_dir), backend, str(int(overlap)), str(scale), quality]
+    command = [sys.executable, "-m", "mft_propagate.benchmark", str(source), str(out_dir), backend, str(int(overlap)), str(scale), quality, compression, layers]
     command += [frames] if frames else []
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
@@ -74,8 +87,10 @@ def _child(argv: list[str]) -> None:
     from .errors import UsageError as _UsageError
     from .pipeline import TrackConfig, run_track
 
-    source, out_dir, backend, overlap, scale, quality = argv[:6]
-    frame_range = tuple(int(v) for v in argv[6].split("-")) if len(argv) > 6 else None
+    from .output.exr import layer_names
+
+    source, out_dir, backend, overlap, scale, quality, compression, layers = argv[:8]
+    frame_range = tuple(int(v) for v in argv[8].split("-")) if len(argv) > 8 else None
     config = TrackConfig(
         source=Path(source),
         reference=frame_range[0] if frame_range else 0,
@@ -86,13 +101,17 @@ def _child(argv: list[str]) -> None:
         scale=float(scale),
         overlap=overlap == "1",
         overwrite=True,
+        compression=compression,
+        layers=layer_names(layers),
     )
     try:
         summary = run_track(config)
     except _UsageError as exc:
         print(exc, file=sys.stderr)
         sys.exit(2)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux reports KiB
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    peak = usage.ru_maxrss / 1024  # Linux reports KiB
+    written = sum(p.stat().st_size for p in Path(out_dir).glob("*.exr"))
     figures = RunFigures(
         backend=backend,
         quality=quality,
@@ -103,18 +122,28 @@ def _child(argv: list[str]) -> None:
         frames_per_second=summary.frames_written / summary.elapsed,
         stages=summary.stage_seconds,
         peak_rss_mib=peak,
+        compression=compression,
+        layers=layers,
+        cpu_seconds=usage.ru_utime + usage.ru_stime,
+        writing_cpu_seconds=summary.writing_cpu_seconds,
+        mb_per_frame=written / 1e6 / max(1, summary.frames_written),
     )
     print(json.dumps(asdict(figures)))
 
 
 def format_runs(runs: list[RunFigures]) -> str:
     """A table of runs: backend, overlap, frames/s, per-stage seconds, peak memory."""
-    lines = [f"{'backend':<16}{'quality':<10}{'scale':>6} {'overlap':<9}{'frames':>7}{'frames/s':>10}{'decode':>9}{'estimate':>10}{'chain':>8}{'write':>8}{'peak MiB':>10}"]
+    lines = [
+        f"{'backend':<16}{'quality':<10}{'scale':>6} {'overlap':<9}{'output':<12}{'frames':>7}{'frames/s':>10}{'decode':>9}{'estimate':>10}"
+        f"{'chain':>8}{'write':>8}{'CPU s/fr':>10}{'write %':>9}{'MB/fr':>8}{'peak MiB':>10}"
+    ]
     for r in runs:
         s = r.stages
+        output = r.compression if r.layers == "flow,occlusion,variance,stmap" else f"{r.compression} {r.layers}"
         lines.append(
-            f"{r.backend:<16}{r.quality:<10}{r.scale:>6g} {'on' if r.overlap else 'off':<9}{r.frames:>7}{r.frames_per_second:>10.2f}"
-            f"{s['decode']:>9.1f}{s['estimation']:>10.1f}{s['chaining']:>8.1f}{s['writing']:>8.1f}{r.peak_rss_mib:>10.0f}"
+            f"{r.backend:<16}{r.quality:<10}{r.scale:>6g} {'on' if r.overlap else 'off':<9}{output:<12}{r.frames:>7}{r.frames_per_second:>10.2f}"
+            f"{s['decode']:>9.1f}{s['estimation']:>10.1f}{s['chaining']:>8.1f}{s['writing']:>8.1f}"
+            f"{r.cpu_seconds / max(1, r.frames):>10.2f}{r.writing_share:>9.0%}{r.mb_per_frame:>8.1f}{r.peak_rss_mib:>10.0f}"
         )
     return "\n".join(lines)
 
@@ -130,10 +159,12 @@ def run_benchmark(
     compare_overlap: bool = True,
     report=print,
     qualities: Sequence[str] = ("standard",),
+    outputs: Sequence[tuple[str, str]] = (("zip", "flow,occlusion,variance,stmap"),),
 ) -> dict:
     """Speed per backend, quality and scale (overlap on, and off for comparison), measured side
     by side in one run, and peak memory against shot length for the first backend.
-    size / memory_size: (height, width). Returns the figures."""
+    size / memory_size: (height, width); outputs: (compression, layers) pairs, each measured
+    with the first backend and quality at the first scale. Returns the figures."""
     results: dict = {"speed": [], "memory": []}
     with tempfile.TemporaryDirectory(prefix="mft-bench-") as tmp:
         work = Path(tmp)
@@ -148,7 +179,9 @@ def run_benchmark(
             for quality in qualities:
                 for scale in scales:
                     for overlap in (True, False) if compare_overlap else (True,):
-                        runs.append(measure(source, work / "out", backend, overlap, scale, quality=quality))
+                        runs.append(measure(source, work / "out", backend, overlap, scale, None, quality, *outputs[0]))
+        for compression, layers in outputs[1:]:
+            runs.append(measure(source, work / "out", backends[0], True, scales[0], None, qualities[0], compression, layers))
         report(format_runs(runs))
         if compare_overlap:
             for backend in backends:
@@ -167,7 +200,7 @@ def run_benchmark(
             report(f"{'frames':>8}{'peak MiB':>10}{'frames/s':>10}")
             for length in lengths:
                 shot = write_generated_shot(work / f"long{length}.mp4", h, w, length)
-                run = measure(shot, work / f"out{length}", backends[0], True)
+                run = measure(shot, work / f"out{length}", backends[0], True, scales[0], None, qualities[0], *outputs[0])
                 report(f"{length:>8}{run.peak_rss_mib:>10.0f}{run.frames_per_second:>10.2f}")
                 results["memory"].append(asdict(run))
                 shot.unlink()

@@ -162,3 +162,48 @@ def test_the_builder_gives_each_quality_its_deltas_and_keeps_other_strategies_as
     assert chain.deltas == STRATEGIES["chain"] and not chain.refine
     wide = build_tracker(TrackerSpec(backend="classical-wide", options=cpu))
     assert wide.deltas == STRATEGIES["mft"] and wide.fallback == "first"
+
+
+def test_the_tracker_works_on_the_backends_working_grid():
+    from pathlib import Path
+
+    from mft_propagate.pipeline import TrackConfig
+
+    def side(**kwargs) -> int | None:
+        return TrackConfig(source=Path("x.mp4"), reference=0, out_dir=Path("o"), **kwargs).tracker_spec().working_side()
+
+    assert side() == 640 and side(quality="best") == 1280 and side(scale=0.5) == 320
+    # An ensemble tracks on its larger member's grid; a backend without a cap on the frames' own.
+    assert side(backend="ensemble", ensemble="classical+classical-wide") == 960
+    assert side(backend="raft") is None
+
+
+def test_a_shot_tracked_on_a_smaller_grid_is_written_at_the_source_size(tmp_path):
+    # A texture panned by (3, 2) source pixels a frame, tracked on a grid of half the size
+    # (max_side 64 for 128x96 frames): the EXRs describe the source grid, flows in source
+    # pixels, and the STMap points each frame pixel back by the same amount.
+    import cv2
+
+    from mft_propagate.output.exr import read_frame
+    from mft_propagate.output.stmap import stmap_to_pixels
+    from mft_propagate.pipeline import TrackConfig, run_track
+
+    rng = np.random.default_rng(5)
+    texture = cv2.GaussianBlur(rng.integers(0, 255, (200, 240, 3), dtype=np.uint8), (0, 0), 1.5)
+    plates = tmp_path / "plates"
+    plates.mkdir()
+    for k in range(4):
+        cv2.imwrite(str(plates / f"pan.{k:04d}.png"), texture[40 - 2 * k : 136 - 2 * k, 50 - 3 * k : 178 - 3 * k][..., ::-1])
+    config = TrackConfig(
+        source=plates / "pan.%04d.png", reference=0, out_dir=tmp_path / "flows", backend_options={"max_side": 64}, device="cpu"
+    )
+    run_track(config)
+    frame = read_frame(tmp_path / "flows" / "pan.0003.exr")
+    assert (frame.height, frame.width) == (96, 128)
+    inner = (slice(16, 80), slice(16, 100))
+    assert torch.allclose(frame.result.flow[0][inner].median(), torch.tensor(9.0), atol=0.2)
+    assert torch.allclose(frame.result.flow[1][inner].median(), torch.tensor(6.0), atol=0.2)
+    back = stmap_to_pixels(frame.stmap)
+    ys, xs = torch.meshgrid(torch.arange(96.0), torch.arange(128.0), indexing="ij")
+    shown = (slice(30, 90), slice(30, 120))
+    assert (back[0] - (xs - 9.0))[shown].abs().median() < 0.2 and (back[1] - (ys - 6.0))[shown].abs().median() < 0.2

@@ -40,6 +40,22 @@ def _qualities(text: str) -> list[str]:
     return values
 
 
+def _outputs(text: str) -> list[tuple[str, str]]:
+    """'zip,zstd,zip:stmap,zip:flow+occlusion' -> [(compression, layers)], layers
+    comma-separated as --layers takes them (all when not given)."""
+    from ..output.exr import COMPRESSIONS, layer_names
+
+    outputs = []
+    for item in (v.strip() for v in text.split(",") if v.strip()):
+        compression, _, layers = item.partition(":")
+        if compression not in COMPRESSIONS:
+            raise UsageError(f"--outputs '{item}': the compression must be one of {', '.join(COMPRESSIONS)}.")
+        outputs.append((compression, ",".join(layer_names(layers.replace("+", ",") if layers else None))))
+    if not outputs:
+        raise UsageError("--outputs is empty; give e.g. zip or zip,zstd,zip:stmap.")
+    return outputs
+
+
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
         "bench",
@@ -52,6 +68,11 @@ def register(subparsers) -> None:
     parser.add_argument("--source", type=Path, help="benchmark on this clip instead of a generated shot")
     parser.add_argument("--scale", default="1", help="estimation scale(s), as for the main job; a comma-separated list is measured side by side (e.g. 1,0.5)")
     parser.add_argument("--qualities", default="standard", help="comma-separated quality presets to measure side by side (default standard)")
+    parser.add_argument(
+        "--outputs",
+        default="zip",
+        help="EXR outputs to measure side by side, COMPRESSION[:LAYER+LAYER] comma-separated (e.g. zip,zstd,zip:stmap); the first is used for every other run",
+    )
     parser.add_argument("--lengths", default="100,400,1600", help="shot lengths for the memory figures ('' to skip)")
     parser.add_argument("--memory-size", default="320x180", help="WIDTHxHEIGHT of the memory-vs-length shots")
     parser.add_argument("--no-overlap-compare", dest="compare", action="store_false", help="skip the runs without overlap")
@@ -75,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
         source=args.source,
         scales=_scales(args.scale),
         qualities=_qualities(args.qualities),
+        outputs=_outputs(args.outputs),
         compare_overlap=args.compare,
     )
     if args.json:

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import UsageError
-from ..output.exr import PREFIX, first_difference, frame_path, read_frame, read_header
+from ..output.exr import LAYERS, PREFIX, first_difference, frame_path, layer_names, read_frame, read_header
 from ..output.frame import FlowFrame
 
 _NAME = re.compile(r"^(?P<name>[^.].*)\.(?P<frame>\d+)\.exr$")
@@ -17,8 +17,9 @@ class FlowsFolder:
     """The EXR sequence `folder/<name>.<frame>.exr` of one tracking run.
 
     frame_numbers: the source frame numbers it covers, ascending, without gaps; height, width:
-    the shot's size; reference_frame, backend, source, occlusion_threshold: from the files'
-    mftPropagate/* attributes, identical in all of them.
+    the shot's size; reference_frame, backend, source, occlusion_threshold, layers (the EXR
+    layers the run wrote, output.exr.LAYERS): from the files' mftPropagate/* attributes,
+    identical in all of them.
     """
 
     folder: Path
@@ -30,6 +31,7 @@ class FlowsFolder:
     occlusion_threshold: float
     height: int
     width: int
+    layers: tuple[str, ...] = tuple(LAYERS)
 
     @classmethod
     def open(cls, folder: Path | str) -> "FlowsFolder":
@@ -95,7 +97,17 @@ class FlowsFolder:
             occlusion_threshold=first.occlusion_threshold,
             height=size[0],
             width=size[1],
+            layers=layer_names(first.layers),
         )
+
+    def require(self, layers: tuple[str, ...], use: str) -> None:
+        """UsageError naming `use` (e.g. 'warp --mode flow') when the run wrote none of some of `layers`."""
+        missing = [layer for layer in layers if layer not in self.layers]
+        if missing:
+            raise UsageError(
+                f"the flows in {self.folder} were written with --layers {','.join(self.layers)}; {use} needs "
+                f"{', '.join(missing)} too, so track again with --layers {','.join(sorted(set(self.layers) | set(missing), key=list(LAYERS).index))}."
+            )
 
     def __len__(self) -> int:
         return len(self.frame_numbers)

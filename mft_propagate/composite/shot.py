@@ -90,6 +90,7 @@ def warp_shot(
         raise UsageError(f"unknown output format '{options.format}'; use exr or png.")
     device = resolve_device(options.device)
     flows = FlowsFolder.open(flows_dir)
+    flows.require(("stmap",) if options.mode == "stmap" else ("flow", "occlusion"), f"warp --mode {options.mode}")
     threshold = flows.occlusion_threshold if options.occlusion_threshold is None else options.occlusion_threshold
     if not 0.0 <= threshold <= 1.0 or (options.softness is not None and not 0.0 <= options.softness <= 1.0):
         raise UsageError("--occlusion-threshold and --softness are probabilities; give values in [0, 1].")

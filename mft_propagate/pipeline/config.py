@@ -80,7 +80,8 @@ class TrackConfig:
 @dataclass
 class TrackSummary:
     """What a run did, for the CLI's closing lines and for benchmarks (seconds per stage are
-    summed over the stage's own thread, so with overlap they add up to more than `elapsed`)."""
+    summed over the stage's own thread, so with overlap they add up to more than `elapsed`;
+    writing_cpu_seconds is the CPU time of the writing stage: resampling, STMap, EXR)."""
 
     frames_written: int
     elapsed: float
@@ -88,6 +89,7 @@ class TrackSummary:
     out_dir: Path
     stage_seconds: dict[str, float]
     frames_skipped: int = 0
+    writing_cpu_seconds: float = 0.0
 
 
 # Builds one backend's estimator for a shot: (backend name, options, the shot's frames as

@@ -120,4 +120,5 @@ def _track(
         out_dir=config.out_dir,
         stage_seconds=stages,
         frames_skipped=writer.skipped,
+        writing_cpu_seconds=writer.cpu_seconds,
     )

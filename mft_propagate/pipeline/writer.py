@@ -25,7 +25,8 @@ class FrameWriter:
     and only the `workers` frames being written are at full size. `digests(index)` is the
     content digest of the frames a result depends on (pipeline.frames.ContentDigests).
     occluded_sum adds up, over the frames other than the reference, the share of reference
-    pixels hidden there, measured on the tracking grid.
+    pixels hidden there, measured on the tracking grid. seconds / cpu_seconds: the writers'
+    wall and CPU time (resampling, STMap, compression and the write itself).
     """
 
     def __init__(
@@ -51,10 +52,11 @@ class FrameWriter:
         self.skipped = 0
         self.occluded_sum = 0.0
         self.seconds = 0.0
+        self.cpu_seconds = 0.0
         self._lock = threading.Lock()
 
     def _write(self, result: PairFlow, info: FrameInfo) -> None:
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.thread_time()
         path = frame_path(self.out_dir, self.source.name, info.frame)
         kept = self.resume and self._finished(path, info)
         if not kept:
@@ -63,6 +65,7 @@ class FrameWriter:
         occluded = float((result.occlusion > self.info.occlusion_threshold).float().mean())
         with self._lock:
             self.seconds += time.perf_counter() - start
+            self.cpu_seconds += time.thread_time() - cpu
             self.skipped += kept
             if info.frame != self.info.reference_frame:
                 self.occluded_sum += occluded
