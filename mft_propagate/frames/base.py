@@ -15,9 +15,13 @@ from ..errors import UsageError
 # and a video decoded backwards is read in chunks from a keyframe, so the cache holds at least
 # MIN_CACHED_FRAMES, more only when given a larger byte budget. The default is that minimum:
 # a budget in bytes would let a long shot of small frames fill it, so memory would grow with
-# the shot's length up to the budget instead of staying flat.
+# the shot's length up to the budget instead of staying flat. Frames so large that the minimum
+# would take more than MIN_CACHE_CEILING (48 4K frames are 1.2 GB) get as many as fit in it, at
+# least FEWEST_CACHED_FRAMES: the tracker keeps its own window of frames at its working size.
 DEFAULT_CACHE_BYTES = 0
 MIN_CACHED_FRAMES = 48
+MIN_CACHE_CEILING = 512 * 2**20
+FEWEST_CACHED_FRAMES = 8
 DIGEST_BYTES = 16
 
 
@@ -52,8 +56,11 @@ class FrameCache:
 
 
 def cache_capacity(height: int, width: int, cache_bytes: int) -> int:
-    """Frames of (height, width, 3) uint8 that fit in cache_bytes, at least MIN_CACHED_FRAMES."""
-    return max(MIN_CACHED_FRAMES, cache_bytes // max(1, height * width * 3))
+    """Frames of (height, width, 3) uint8 that fit in cache_bytes, at least MIN_CACHED_FRAMES,
+    or for large frames as many as fit in MIN_CACHE_CEILING (at least FEWEST_CACHED_FRAMES)."""
+    frame_bytes = max(1, height * width * 3)
+    minimum = max(FEWEST_CACHED_FRAMES, min(MIN_CACHED_FRAMES, MIN_CACHE_CEILING // frame_bytes))
+    return max(minimum, cache_bytes // frame_bytes)
 
 
 def select_range(numbers: list[int], frames: tuple[int, int] | None, path: Path | str) -> tuple[int, int]:

@@ -206,7 +206,8 @@ class VideoSource(FrameSource):
                 return frame
         keyframes = self._index.keyframes
         nearest = keyframes[int(np.searchsorted(keyframes, target, side="right")) - 1]
-        keep = max(1, self._cache.capacity - RESERVED_FRAMES)
+        # A small cache (large frames) keeps half of itself for the frames re-read behind.
+        keep = max(1, self._cache.capacity - min(RESERVED_FRAMES, self._cache.capacity // 2))
         # The decoder may land past a keyframe that the container indexes badly; then start over.
         for keyframe in dict.fromkeys((nearest, 0)):
             self._restart(keyframe)
