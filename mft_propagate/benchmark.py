@@ -162,26 +162,29 @@ def run_benchmark(
     outputs: Sequence[tuple[str, str]] = (("zip", "flow,occlusion,variance,stmap"),),
 ) -> dict:
     """Speed per backend, quality and scale (overlap on, and off for comparison), measured side
-    by side in one run, and peak memory against shot length for the first backend.
+    by side in one run, and peak memory against shot length for the first backend (on the
+    first frames of `source` when one is given, else on generated shots of memory_size).
     size / memory_size: (height, width); outputs: (compression, layers) pairs, each measured
     with the first backend and quality at the first scale. Returns the figures."""
     results: dict = {"speed": [], "memory": []}
     with tempfile.TemporaryDirectory(prefix="mft-bench-") as tmp:
         work = Path(tmp)
+        given = source is not None
         if source is None:
             source = write_generated_shot(work / "shot.mp4", size[0], size[1], n_frames)
             where = f"a generated {size[1]}x{size[0]} shot of {n_frames} frames"
         else:
-            where = f"{source}"
+            where = f"the first {n_frames} frames of {source}"
+        first = f"0-{n_frames - 1}" if given else None
         report(f"end-to-end speed on {where}, one fresh process per run:")
         runs = []
         for backend in backends:
             for quality in qualities:
                 for scale in scales:
                     for overlap in (True, False) if compare_overlap else (True,):
-                        runs.append(measure(source, work / "out", backend, overlap, scale, None, quality, *outputs[0]))
+                        runs.append(measure(source, work / "out", backend, overlap, scale, first, quality, *outputs[0]))
         for compression, layers in outputs[1:]:
-            runs.append(measure(source, work / "out", backends[0], True, scales[0], None, qualities[0], compression, layers))
+            runs.append(measure(source, work / "out", backends[0], True, scales[0], first, qualities[0], compression, layers))
         report(format_runs(runs))
         if compare_overlap:
             for backend in backends:
@@ -196,14 +199,18 @@ def run_benchmark(
         results["speed"] = [asdict(r) for r in runs]
         if lengths:
             h, w = memory_size
-            report(f"peak memory against shot length ({backends[0]}, generated {w}x{h} shots):")
+            what = f"the first frames of {source}" if given else f"generated {w}x{h} shots"
+            report(f"peak memory against shot length ({backends[0]}, {what}):")
             report(f"{'frames':>8}{'peak MiB':>10}{'frames/s':>10}")
             for length in lengths:
-                shot = write_generated_shot(work / f"long{length}.mp4", h, w, length)
-                run = measure(shot, work / f"out{length}", backends[0], True, scales[0], None, qualities[0], *outputs[0])
+                if given:
+                    run = measure(source, work / f"out{length}", backends[0], True, scales[0], f"0-{length - 1}", qualities[0], *outputs[0])
+                else:
+                    shot = write_generated_shot(work / f"long{length}.mp4", h, w, length)
+                    run = measure(shot, work / f"out{length}", backends[0], True, scales[0], None, qualities[0], *outputs[0])
+                    shot.unlink()
                 report(f"{length:>8}{run.peak_rss_mib:>10.0f}{run.frames_per_second:>10.2f}")
                 results["memory"].append(asdict(run))
-                shot.unlink()
     return results
 
 

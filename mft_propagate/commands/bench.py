@@ -64,7 +64,7 @@ def register(subparsers) -> None:
     )
     parser.add_argument("--backends", default="classical", help="comma-separated backends (default classical)")
     parser.add_argument("--size", default="1280x720", help="WIDTHxHEIGHT of the generated shot (default 1280x720)")
-    parser.add_argument("--frames", type=int, default=30, help="length of the generated shot (default 30)")
+    parser.add_argument("--frames", type=int, default=30, help="length of the generated shot, or with --source how many of its first frames the speed runs track (default 30)")
     parser.add_argument("--source", type=Path, help="benchmark on this clip instead of a generated shot")
     parser.add_argument("--scale", default="1", help="estimation scale(s), as for the main job; a comma-separated list is measured side by side (e.g. 1,0.5)")
     parser.add_argument("--qualities", default="standard", help="comma-separated quality presets to measure side by side (default standard)")
@@ -73,7 +73,7 @@ def register(subparsers) -> None:
         default="zip",
         help="EXR outputs to measure side by side, COMPRESSION[:LAYER+LAYER] comma-separated (e.g. zip,zstd,zip:stmap); the first is used for every other run",
     )
-    parser.add_argument("--lengths", default="100,400,1600", help="shot lengths for the memory figures ('' to skip)")
+    parser.add_argument("--lengths", default="100,400,1600", help="shot lengths for the memory figures ('' to skip); with --source, its first frames")
     parser.add_argument("--memory-size", default="320x180", help="WIDTHxHEIGHT of the memory-vs-length shots")
     parser.add_argument("--no-overlap-compare", dest="compare", action="store_false", help="skip the runs without overlap")
     parser.add_argument("--json", type=Path, help="also write the figures as JSON")
