@@ -17,6 +17,8 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from .coordinates import pixel_grid
+
 
 def splat(
     values: torch.Tensor,
@@ -30,7 +32,7 @@ def splat(
     Convention:
         - values: (C, H, W) float, on the source grid
         - flow: (2, H, W) float32, pixels, x first; source pixel p lands at p + flow(p),
-          pixel centres at integer coordinates
+          pixel centres at integer coordinates (mft_propagate.coordinates)
         - weights: (1, H, W) float >= 0 per source pixel (e.g. visibility()); None means 1
         - size: (H_out, W_out) of the target grid; None means (H, W)
         - slopes: optional (K, 2, H, W), K <= C: the derivative of the first K values with
@@ -49,8 +51,7 @@ def splat(
     channels, height, width = values.shape
     out_h, out_w = size if size is not None else (height, width)
     device = values.device
-    xs = torch.arange(width, device=device, dtype=torch.float32).view(1, width) + flow[0].float()
-    ys = torch.arange(height, device=device, dtype=torch.float32).view(height, 1) + flow[1].float()
+    xs, ys = pixel_grid(height, width, device) + flow.float()  # landing points
     w = torch.ones(height, width, device=device) if weights is None else weights[0].float()
     x0, y0 = torch.floor(xs), torch.floor(ys)
     # Accumulating into a target padded by one pixel lets the four corners go unchecked: only

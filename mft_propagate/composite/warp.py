@@ -15,6 +15,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from ..coordinates import sample
 from ..splat import fill_holes, normalize, splat, visibility
 
 # Hidden reference pixels keep this much splatting weight: enough that a region only hidden
@@ -83,9 +84,4 @@ def warp_stmap(paint: torch.Tensor, source_xy: torch.Tensor, alpha: torch.Tensor
     Returns (4, H, W) float32 premultiplied RGBA: bilinear lookup of the paint (zero outside
     the reference frame) times alpha.
     """
-    ref_h, ref_w = paint.shape[1:]
-    # align_corners=True puts pixel centres at integer coordinates, as the STMap does.
-    scale = torch.tensor([2.0 / max(ref_w - 1, 1), 2.0 / max(ref_h - 1, 1)], device=source_xy.device).view(2, 1, 1)
-    grid = (source_xy.float() * scale - 1.0).permute(1, 2, 0).unsqueeze(0)
-    sampled = F.grid_sample(paint.float().unsqueeze(0), grid, mode="bilinear", padding_mode="zeros", align_corners=True)
-    return sampled.squeeze(0) * alpha.float()
+    return sample(paint, source_xy, padding="zeros") * alpha.float()

@@ -23,13 +23,15 @@ import numpy as np
 
 from ..device import resolve_device
 from ..errors import UsageError
+from ..lru import LRUCache
 from ..types import PairFlow
 from .classical_common import (
     DenseFlow,
-    FrameCache,
+    PREPARED_FRAMES,
     config_from_extra,
-    outside,
+    lands_outside,
     pixel_grid,
+    prepared,
     resize_to,
     sample_at,
     scaled_side,
@@ -154,26 +156,27 @@ class ClassicalEstimator:
         self.device = resolve_device(device)
         c = self.config
         self._flow = DenseFlow(PRESETS[c.preset], c.variational_iterations, c.patch_stride, c.descent_iterations, c.finest_scale)
-        self._frames: FrameCache[_Frame] = FrameCache(self._prepare)
+        self._frames: LRUCache[int, _Frame] = LRUCache(PREPARED_FRAMES)
         # refine() runs in the tracker's thread while pairs() may run in a prefetching one: it
         # has its own DIS and frame cache (the reference stays in it, used every frame).
         self._refine_flow = DenseFlow(PRESETS[c.preset], c.variational_iterations, c.patch_stride, c.descent_iterations, c.finest_scale)
-        self._refine_frames: FrameCache[_Frame] = FrameCache(self._prepare, capacity=4)
-        self._grids: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._refine_frames: LRUCache[int, _Frame] = LRUCache(4)
+        self._grids: dict[tuple[int, int], np.ndarray] = {}
 
     def __call__(self, source: np.ndarray, target: np.ndarray) -> PairFlow:
         return self._pair(self._prepare(source), self._prepare(target))
 
     def pairs(self, sources: Sequence[tuple[int, np.ndarray]], target: tuple[int, np.ndarray]) -> list[PairFlow]:
         """One PairFlow per (key, image) source towards the shared target; frames are prepared once per key."""
-        prepared = self._frames.get(*target)
-        return [self._pair(self._frames.get(*source), prepared) for source in sources]
+        destination = prepared(self._frames, target, self._prepare)
+        return [self._pair(prepared(self._frames, source, self._prepare), destination) for source in sources]
 
     def refine(self, reference: tuple[int, np.ndarray], target: tuple[int, np.ndarray], result: PairFlow) -> PairFlow:
         """The pair reference -> target estimated from the tracked result.flow ((2, H, W) on the
         reference grid, pixels, x first) instead of from zero, with occlusion and sigma as for
         any pair (RefiningEstimator)."""
-        source, destination = self._refine_frames.get(*reference), self._refine_frames.get(*target)
+        source = prepared(self._refine_frames, reference, self._prepare)
+        destination = prepared(self._refine_frames, target, self._prepare)
         h, w = source.grey.shape
         start = resize_to(np.ascontiguousarray(result.flow.detach().cpu().numpy().transpose(1, 2, 0)), (h, w))
         start *= np.array([w / source.size[1], h / source.size[0]], np.float32)
@@ -197,7 +200,7 @@ class ClassicalEstimator:
         contrast = np.sqrt(np.maximum(cv2.blur(detail * detail, (9, 9)), 0.0)) + NOISE_LEVEL
         return _Frame(grey, detail, _length(gx, gy), contrast, size)
 
-    def _grid(self, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    def _grid(self, shape: tuple[int, int]) -> np.ndarray:
         if shape not in self._grids:
             self._grids[shape] = pixel_grid(*shape)
         return self._grids[shape]
@@ -227,7 +230,7 @@ class ClassicalEstimator:
         # inconsistent pixel inside a consistent surface is noise, not an occlusion.
         ratio = cv2.blur(fb_error / tolerance, (5, 5)) + relative / c.photometric_tolerance
         occlusion = 1.0 / (1.0 + np.exp(-c.sharpness * (ratio - 1.0)))
-        occlusion[outside(forward, grid)] = 1.0
+        occlusion[lands_outside(forward, grid)] = 1.0
 
         box = (c.window, c.window)
         # A grey-level mismatch over the local gradient is the displacement that explains it.

@@ -2,19 +2,21 @@
 and packing numpy fields into a `PairFlow`.
 
 Convention for every field here: numpy (H, W) or (H, W, C) float32 on a pixel grid whose
-pixel centres sit at integer coordinates; flows are (H, W, 2), pixels, x first.
+pixel centres sit at integer coordinates; flows are (H, W, 2), pixels, x first (the numpy
+form of mft_propagate.coordinates).
 """
 from __future__ import annotations
 
 import dataclasses
-from collections import OrderedDict
-from typing import Any, Callable, Generic, Hashable, TypeVar
+from typing import Any, Callable, Hashable, TypeVar
 
 import cv2
 import numpy as np
 import torch
 
+from .. import coordinates
 from ..errors import UsageError
+from ..lru import LRUCache
 from ..types import PairFlow
 
 C = TypeVar("C")
@@ -106,13 +108,12 @@ def to_grey(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return grey
 
 
-def pixel_grid(height: int, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """(x, y): two (H, W) float32 arrays of pixel-centre coordinates."""
-    x, y = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
-    return x, y
+def pixel_grid(height: int, width: int) -> np.ndarray:
+    """(2, H, W) float32 numpy pixel-centre coordinates, x first (coordinates.pixel_grid)."""
+    return coordinates.pixel_grid(height, width).numpy()
 
 
-def sample_at(field: np.ndarray, flow: np.ndarray, grid: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+def sample_at(field: np.ndarray, flow: np.ndarray, grid: np.ndarray) -> np.ndarray:
     """`field` bilinearly sampled at p + flow(p); beyond the border the edge value is repeated.
 
     field: (H', W') or (H', W', C) float32; flow: (H, W, 2) on the grid `grid`. Returns (H, W[, C]).
@@ -121,12 +122,12 @@ def sample_at(field: np.ndarray, flow: np.ndarray, grid: tuple[np.ndarray, np.nd
     return cv2.remap(field, x + flow[..., 0], y + flow[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
-def outside(flow: np.ndarray, grid: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """(H, W) bool: p + flow(p) lands outside the image, whose pixels cover [-0.5, W - 0.5) x [-0.5, H - 0.5)."""
+def lands_outside(flow: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """(H, W) bool: p + flow(p) leaves the image (coordinates.outside: not in [0, W) x [0, H));
+    flow (H, W, 2) on `grid` (pixel_grid)."""
     x, y = grid
     h, w = flow.shape[:2]
-    tx, ty = x + flow[..., 0], y + flow[..., 1]
-    return (tx < -0.5) | (tx >= w - 0.5) | (ty < -0.5) | (ty >= h - 0.5)
+    return coordinates.outside(x + flow[..., 0], y + flow[..., 1], w, h)
 
 
 def resize_to(field: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -146,27 +147,13 @@ def to_pair_flow(flow: np.ndarray, occlusion: np.ndarray, sigma: np.ndarray, dev
     )
 
 
-class FrameCache(Generic[V]):
-    """Per-frame preparations keyed by frame index, least recently used dropped first.
+# Frames the classical estimators keep prepared (lru.LRUCache): MFT reuses the reference at
+# every frame and each frame for the next max(deltas) frames, so 80 covers the default deltas
+# (2 * 32 and the reference) with room to spare.
+PREPARED_FRAMES = 80
 
-    MFT reuses the reference at every frame and each frame for the next max(deltas) frames,
-    so a capacity above 2 * 32 covers the default deltas with room to spare.
-    """
 
-    def __init__(self, prepare: Callable[[np.ndarray], V], capacity: int = 80) -> None:
-        self._prepare = prepare
-        self._capacity = capacity
-        self._items: OrderedDict[Hashable, V] = OrderedDict()
-
-    def get(self, key: Hashable, image: np.ndarray) -> V:
-        if key in self._items:
-            self._items.move_to_end(key)
-            return self._items[key]
-        value = self._prepare(image)
-        self._items[key] = value
-        if len(self._items) > self._capacity:
-            self._items.popitem(last=False)
-        return value
-
-    def clear(self) -> None:
-        self._items.clear()
+def prepared(cache: LRUCache[Hashable, V], frame: tuple[Hashable, np.ndarray], prepare: Callable[[np.ndarray], V]) -> V:
+    """prepare(image) of a (key, image) frame, kept in `cache` by key."""
+    key, image = frame
+    return cache.get_or_make(key, lambda: prepare(image))

@@ -24,8 +24,9 @@ import torch
 
 from ..device import resolve_device
 from ..errors import UsageError
+from ..lru import LRUCache
 from ..types import PairFlow
-from .classical_common import DenseFlow, FrameCache, config_from_extra, outside, pixel_grid, resize_to, sample_at, scaled_side, to_grey, to_pair_flow, working_size
+from .classical_common import PREPARED_FRAMES, DenseFlow, config_from_extra, lands_outside, pixel_grid, prepared, resize_to, sample_at, scaled_side, to_grey, to_pair_flow, working_size
 from .classical_matches import Features, detect, match
 from .dense_matching.adapter import certainty_to_mft
 from .registry import EstimatorOptions
@@ -179,15 +180,15 @@ class WideEstimator:
         self.device = resolve_device(device)
         preset = REFINE_PRESETS[self.config.refine]
         self._flow = DenseFlow(preset) if preset is not None else None
-        self._frames: FrameCache[_Frame] = FrameCache(self._prepare)
+        self._frames: LRUCache[int, _Frame] = LRUCache(PREPARED_FRAMES)
 
     def __call__(self, source: np.ndarray, target: np.ndarray) -> PairFlow:
         return self._pair(self._prepare(source), self._prepare(target))[0]
 
     def pairs(self, sources: Sequence[tuple[int, np.ndarray]], target: tuple[int, np.ndarray]) -> list[PairFlow]:
         """One PairFlow per (key, image) source towards the shared target; SIFT runs once per key."""
-        prepared = self._frames.get(*target)
-        return [self._pair(self._frames.get(*source), prepared)[0] for source in sources]
+        destination = prepared(self._frames, target, self._prepare)
+        return [self._pair(prepared(self._frames, source, self._prepare), destination)[0] for source in sources]
 
     def reset(self) -> None:
         self._frames.clear()
@@ -234,7 +235,7 @@ class WideEstimator:
         departure = flow - model
         agreement = np.exp(-((np.sqrt(departure[..., 0] ** 2 + departure[..., 1] ** 2) / c.residual_scale) ** 2))
         rho = (1.0 - np.exp(-support / c.support)) * np.clip((ncc - c.ncc_floor) / (1.0 - c.ncc_floor), 0.0, 1.0) * agreement
-        rho[outside(flow, grid)] = 0.0
+        rho[lands_outside(flow, grid)] = 0.0
 
         scale = np.array([shape[1] / source.size[1], shape[0] / source.size[0]], np.float32)
         flow = resize_to(flow, source.size) / scale

@@ -16,8 +16,8 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
+from ..coordinates import pixel_grid, sample
 from ..types import PairFlow
 from .davis import PointTrackVideo
 from .scenes import Scene, SceneConfig, generate_scene
@@ -166,7 +166,7 @@ def track_scene(row: TrackerRow, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     predicted occlusion (T, H, W) bool (occlusion > the row's threshold).
     """
     t, _, h, w = scene.positions.shape
-    grid = torch.stack(torch.meshgrid(torch.arange(w, dtype=torch.float32), torch.arange(h, dtype=torch.float32), indexing="xy"))
+    grid = pixel_grid(h, w)
     positions = np.empty((t, 2, h, w), np.float32)
     occluded = np.empty((t, h, w), bool)
     done = np.zeros(t, bool)
@@ -196,11 +196,7 @@ def evaluate_scene(row: TrackerRow, scene: Scene, query_mode: str = "first") -> 
 def sample_points(values: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
     """Bilinear samples of a (C, H, W) field at (N, 2) points (pixels, x first, pixel centres
     at integers, edge values beyond the border): (N, C)."""
-    _, h, w = values.shape
-    scale = torch.tensor([2.0 / max(w - 1, 1), 2.0 / max(h - 1, 1)], dtype=torch.float32, device=values.device)
-    grid = (points.to(values.device, torch.float32) * scale - 1.0).view(1, 1, -1, 2)
-    sampled = F.grid_sample(values[None].float(), grid, mode="bilinear", padding_mode="border", align_corners=True)
-    return sampled[0, :, 0].T
+    return sample(values, points.T, padding="border").T
 
 
 def track_queries(row: TrackerRow, video: PointTrackVideo, query_mode: str = "first") -> tuple[np.ndarray, np.ndarray]:

@@ -3,13 +3,13 @@ from __future__ import annotations
 
 import hashlib
 from abc import abstractmethod
-from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import UsageError
+from ..lru import LRUCache
 
 # Decoded frames kept for random access. MFT re-reads frames up to 32 behind the current one,
 # and a video decoded backwards is read in chunks from a keyframe, so the cache holds at least
@@ -28,27 +28,8 @@ def frame_digest(image: np.ndarray) -> bytes:
     return hashlib.blake2b(repr(image.shape).encode() + image.data, digest_size=DIGEST_BYTES).digest()
 
 
-class FrameCache:
-    """Least-recently-used store of decoded frames by position, at most `capacity` frames."""
-
-    def __init__(self, capacity: int):
-        self.capacity = capacity
-        self._frames: OrderedDict[int, np.ndarray] = OrderedDict()
-
-    def get(self, position: int) -> np.ndarray | None:
-        frame = self._frames.get(position)
-        if frame is not None:
-            self._frames.move_to_end(position)
-        return frame
-
-    def put(self, position: int, frame: np.ndarray) -> None:
-        self._frames[position] = frame
-        self._frames.move_to_end(position)
-        while len(self._frames) > self.capacity:
-            self._frames.popitem(last=False)
-
-    def __contains__(self, position: int) -> bool:
-        return position in self._frames
+# pipeline.py still imports the frame cache by this name; the lead moves it to lru.LRUCache.
+FrameCache = LRUCache
 
 
 def cache_capacity(height: int, width: int, cache_bytes: int) -> int:
@@ -94,7 +75,7 @@ class FrameSource(Sequence):
     frame_numbers: list[int]
 
     def __init__(self, capacity: int):
-        self._cache = FrameCache(capacity)
+        self._cache: LRUCache[int, np.ndarray] = LRUCache(capacity)
 
     def __len__(self) -> int:
         return len(self.frame_numbers)

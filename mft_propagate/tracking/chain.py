@@ -6,10 +6,10 @@ block as a PairFlow without copying.
 """
 from __future__ import annotations
 
-import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ..coordinates import normalising_scale, outside, pixel_grid
 from ..types import PairFlow
 
 FLOW, OCCLUSION, SIGMA = slice(0, 2), slice(2, 3), slice(3, 4)
@@ -66,7 +66,7 @@ class CandidateSelector:
           wins instead of the earliest (visible candidates still always beat occluded ones):
           the position of a hidden pixel then comes from its most certain chain, which is
           where the tracker picks it up again when it reappears
-        - pixels whose p + flow leaves [0, W) x [0, H) get occlusion 1
+        - pixels whose p + flow leaves [0, W) x [0, H) get occlusion 1 (coordinates.outside)
     grid_sample runs threads over batch entries only, so the pixels are sampled as `bands`
     batch entries of consecutive pixels (see `_bands`); this changes no value, only who computes it.
     The arithmetic follows the official implementation operation by operation (normalised
@@ -89,16 +89,8 @@ class CandidateSelector:
         self.occlusion_threshold = occlusion_threshold
         self.bands = bands
         self.fallback = fallback
-        ys, xs = torch.meshgrid(
-            torch.arange(height, dtype=torch.float32, device=device),
-            torch.arange(width, dtype=torch.float32, device=device),
-            indexing="ij",
-        )
-        self.coords = torch.stack((xs, ys))  # (2, H, W) pixel centres, x first
-        # float32 factors computed in float64 and rounded once, as the reference arithmetic does.
-        factors = np.array([2 / (width - 1), 2 / (height - 1)]).astype(np.float32)
-        self.scale = torch.from_numpy(factors).to(device).view(2, 1, 1)
-        self.size = torch.tensor([width, height], dtype=torch.float32, device=device).view(2, 1, 1)
+        self.coords = pixel_grid(height, width, device)  # (2, H, W) pixel centres, x first
+        self.scale = normalising_scale(height, width, device)  # pixels -> align_corners=True
         self._inf = torch.tensor(torch.inf, device=device)
 
         def empty(channels: int, dtype: torch.dtype = torch.float32) -> torch.Tensor:
@@ -110,7 +102,6 @@ class CandidateSelector:
         self._best_cost, self._square = empty(1), empty(1)  # best cost: sigma, inf where occluded
         self._better, self._occluded = empty(1, torch.bool), empty(1, torch.bool)
         self._best_occluded, self._tie = empty(1, torch.bool), empty(1, torch.bool)
-        self._outside = empty(2, torch.bool)
 
     def select(self, results: list[torch.Tensor], pairs: list[PairFlow]) -> torch.Tensor:
         """The target's new (4, H, W) result from its candidates, given in candidate order.
@@ -205,8 +196,6 @@ class CandidateSelector:
         self._occlude_outside(best)
 
     def _occlude_outside(self, best: torch.Tensor) -> None:
-        """Occlusion 1 where p + flow leaves the image."""
-        torch.add(self.coords, best[FLOW], out=self._positions)
-        torch.lt(self._positions, 0, out=self._outside)
-        self._outside |= self._positions >= self.size
-        best[OCCLUSION].masked_fill_(self._outside.any(dim=0, keepdim=True), 1.0)
+        """Occlusion 1 where p + flow leaves the image (coordinates.outside)."""
+        x, y = torch.add(self.coords, best[FLOW], out=self._positions)
+        best[OCCLUSION].masked_fill_(outside(x, y, self.width, self.height)[None], 1.0)

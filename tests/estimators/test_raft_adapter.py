@@ -120,9 +120,9 @@ def test_the_cache_is_bounded_and_forgets_the_least_recent(estimator, clip):
     cached = RaftEstimator(estimator.model, estimator.device, settings=RaftSettings(iterations=1, cache_size=2))
     cached.pairs([(0, clip[0])], (1, clip[1]))
     cached.pairs([(0, clip[0])], (2, clip[2]))  # frame 0 used again: frame 1 is the oldest
-    assert list(cached._features) == [2, 0]
+    assert cached._features.keys() == [2, 0]
     cached.pairs([(3, clip[3])], (4, clip[4]))
-    assert list(cached._features) == [4, 3] and list(cached._contexts) == [0, 3]
+    assert cached._features.keys() == [4, 3] and cached._contexts.keys() == [0, 3]
 
 
 def test_frames_too_small_for_the_pyramid_are_a_usage_error(estimator):

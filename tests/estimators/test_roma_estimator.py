@@ -22,7 +22,7 @@ from mft_propagate.estimators.roma.estimator import (
     memory_errors_as_usage,
     pair_flow,
 )
-from mft_propagate.estimators.roma.geometry import normalised_grid
+from mft_propagate.coordinates import normalised_grid
 from mft_propagate.estimators.roma.model import MatchResult, RoMa
 from test_roma_model import synthetic_roma  # the session's one synthetic RoMa
 
@@ -95,11 +95,11 @@ def test_pairs_equal_single_calls_and_reuse_cached_frames(model, frames, single)
     for got, expected in zip(batched, (single, estimator(frames[2], frames[4]), estimator(frames[3], frames[4]))):
         for name in ("flow", "occlusion", "sigma"):
             assert torch.allclose(getattr(got, name), getattr(expected, name), atol=1e-4), name
-    cached = estimator._cache[0]
+    cached = estimator._cache.get(0)
     estimator.pairs([(0, frames[0])], (4, frames[4]))
-    assert estimator._cache[0] is cached
+    assert estimator._cache.get(0) is cached
     estimator.reset()
-    assert not estimator._cache
+    assert len(estimator._cache) == 0
 
 
 def test_coarse_only_lru_cache_keeps_the_most_recent_frames(model, frames):
@@ -107,9 +107,9 @@ def test_coarse_only_lru_cache_keeps_the_most_recent_frames(model, frames):
     estimator = RoMaEstimator(model, settings, torch.device("cpu"))
     estimator.pairs([(0, frames[0])], (1, frames[1]))
     (out,) = estimator.pairs([(0, frames[0])], (2, frames[2]))  # 0 is used again, so 1 goes
-    assert sorted(estimator._cache) == [0, 2]
+    assert sorted(estimator._cache.keys()) == [0, 2]
     assert out.flow.shape == (2, 40, 60)
-    assert estimator._cache[0].fine is None and estimator._cache[0].coarse[1].shape[-2:] == (28, 42)
+    assert estimator._cache.get(0).fine is None and estimator._cache.get(0).coarse[1].shape[-2:] == (28, 42)
 
 
 def test_settings_reject_sizes_dino_cannot_take():

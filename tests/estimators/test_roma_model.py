@@ -14,7 +14,7 @@ import torch
 
 from mft_propagate.estimators.roma import DINOV2_FILE, MATCHER_FILE, published_layout
 from mft_propagate.estimators.roma.decoder import anchors_to_warp
-from mft_propagate.estimators.roma.geometry import normalised_grid
+from mft_propagate.coordinates import normalised_grid
 from mft_propagate.estimators.roma.model import RoMa, load_roma
 from mft_propagate.estimators.roma.refiner import local_correlation
 from synthetic_weights import synthetic_state_dict

@@ -1,19 +1,9 @@
 from __future__ import annotations
 
-import numpy as np
 import pytest
 
 from mft_propagate.errors import UsageError
-from mft_propagate.frames.base import MIN_CACHED_FRAMES, FrameCache, cache_capacity, select_range
-
-
-def test_cache_evicts_the_least_recently_used() -> None:
-    cache = FrameCache(2)
-    for i in range(3):
-        cache.put(i, np.full(1, i))
-        if i == 1:
-            assert cache.get(0) is not None  # 0 is now more recent than 1
-    assert 0 in cache and 2 in cache and 1 not in cache
+from mft_propagate.frames.base import MIN_CACHED_FRAMES, cache_capacity, select_range
 
 
 def test_capacity_follows_the_byte_budget() -> None:

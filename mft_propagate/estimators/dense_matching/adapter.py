@@ -12,6 +12,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ...coordinates import from_normalised, pixel_grid, to_normalised
+
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -67,18 +69,10 @@ def warp_to_flow(
     if (h_m, w_m) != tuple(source_size):
         stacked = F.interpolate(stacked, size=tuple(source_size), mode="bilinear", align_corners=False)
     displacement, rho = stacked[0, :2], stacked[0, 2:]
-    (h_s, w_s), (h_t, w_t) = source_size, target_size
-    ys, xs = torch.meshgrid(
-        torch.arange(h_s, dtype=torch.float32, device=warp.device),
-        torch.arange(w_s, dtype=torch.float32, device=warp.device),
-        indexing="ij",
-    )
-    source_px = torch.stack((xs, ys))
-    # pixel <-> normalised with centres at integers: x_n = (2 x + 1) / W - 1, x = (x_n + 1) W / 2 - 0.5
-    source_size_xy = torch.tensor([w_s, h_s], dtype=torch.float32, device=warp.device).view(2, 1, 1)
-    target_size_xy = torch.tensor([w_t, h_t], dtype=torch.float32, device=warp.device).view(2, 1, 1)
-    target_n = (2.0 * source_px + 1.0) / source_size_xy - 1.0 + displacement
-    flow = (target_n + 1.0) * target_size_xy / 2.0 - 0.5 - source_px
+    source_px = pixel_grid(*source_size, device=warp.device)
+    # the matcher's normalised coordinates are align_corners=False ones (coordinates module)
+    target_n = to_normalised(source_px, *source_size, align_corners=False) + displacement
+    flow = from_normalised(target_n, *target_size, align_corners=False) - source_px
     return flow, rho
 
 

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import re
-from collections import OrderedDict
 from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any, Iterator, Sequence
@@ -11,6 +10,7 @@ import numpy as np
 import torch
 
 from ...errors import UsageError
+from ...lru import LRUCache
 from ...types import PairFlow
 from ..inputs import common_size
 from ..dense_matching.adapter import certainty_to_mft, preprocess, warp_to_flow
@@ -138,7 +138,7 @@ class DKMEstimator:
         self.device = device
         self.dtype = dtype
         self.settings = settings or DKMSettings()
-        self._cache: OrderedDict[int, _Encoded] = OrderedDict()
+        self._cache: LRUCache[int, _Encoded] = LRUCache(self.settings.cache_size)
 
     def reset(self) -> None:
         """Forget all cached pyramids (keys are only valid within one shot)."""
@@ -166,13 +166,7 @@ class DKMEstimator:
 
     def _cached(self, frame: tuple[int, np.ndarray]) -> _Encoded:
         key, image = frame
-        if key in self._cache:
-            self._cache.move_to_end(key)
-            return self._cache[key]
-        encoded = self._cache[key] = self._encode(image)
-        if len(self._cache) > self.settings.cache_size:
-            self._cache.popitem(last=False)
-        return encoded
+        return self._cache.get_or_make(key, lambda: self._encode(image))
 
     def _encode(self, image: np.ndarray) -> _Encoded:
         coarse = self.model.encode(preprocess(image, self.settings.coarse_resolution, self.device))

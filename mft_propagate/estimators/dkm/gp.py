@@ -6,13 +6,7 @@ import math
 import torch
 from torch import nn
 
-
-def normalised_grid(height: int, width: int, device: torch.device | str) -> torch.Tensor:
-    """(2, height, width) pixel centres in normalised coordinates, x first, -1 + 1/n .. 1 - 1/n."""
-    ys = torch.linspace(-1 + 1 / height, 1 - 1 / height, height, device=device)
-    xs = torch.linspace(-1 + 1 / width, 1 - 1 / width, width, device=device)
-    grid_y, grid_x = torch.meshgrid(ys, xs, indexing="ij")
-    return torch.stack((grid_x, grid_y))
+from ...coordinates import normalised_grid
 
 
 def cosine_kernel(x: torch.Tensor, y: torch.Tensor, temperature: float, eps: float = 1e-6) -> torch.Tensor:

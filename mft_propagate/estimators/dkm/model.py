@@ -13,7 +13,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from .dfn import DFN
-from .gp import GP, normalised_grid
+from ...coordinates import normalised_grid
+from .gp import GP
 from .refiner import ConvRefiner
 from .resnet import Encoder
 

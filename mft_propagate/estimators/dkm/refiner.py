@@ -5,7 +5,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .gp import normalised_grid
+from ...coordinates import normalised_grid
 
 # Bytes a local-correlation step may gather at once; offsets are processed in chunks below it
 # so that the 15 x 15 window at stride 16 does not materialise (B, C, h, w, 225) in one piece.

@@ -1,16 +1,16 @@
 """RAFT as an MFT estimator: uint8 frames in, PairFlow out, each frame encoded once per shot."""
 from __future__ import annotations
 
-from collections import OrderedDict
 from contextlib import contextmanager
 from dataclasses import dataclass, fields
-from typing import Any, Callable, Iterator, Sequence, TypeVar
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from ...errors import UsageError
+from ...lru import LRUCache
 from ...types import PairFlow
 from ..inputs import common_size
 from .model import ITERATIONS, RAFT, Context, RaftOutput
@@ -18,8 +18,6 @@ from .model import ITERATIONS, RAFT, Context, RaftOutput
 # The coarsest correlation level pools 64x64 padded pixels into one; smaller frames leave it
 # empty.
 MIN_PADDED_SIZE = 64
-
-V = TypeVar("V")
 
 
 @dataclass
@@ -48,23 +46,6 @@ class RaftSettings:
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
                 raise UsageError(f"the RAFT setting {f.name}={value!r} must be a whole number of at least 1.")
         return settings
-
-
-class _LRU(OrderedDict):
-    """A bounded mapping that forgets the least recently used entry."""
-
-    def __init__(self, size: int):
-        super().__init__()
-        self.size = size
-
-    def get_or_make(self, key: int, make: Callable[[], V]) -> V:
-        if key in self:
-            self.move_to_end(key)
-            return self[key]
-        value = self[key] = make()
-        if len(self) > self.size:
-            self.popitem(last=False)
-        return value
 
 
 class Padding:
@@ -102,8 +83,8 @@ class RaftEstimator:
         self.device = device
         self.dtype = dtype
         self.settings = settings or RaftSettings()
-        self._features: _LRU = _LRU(self.settings.cache_size)
-        self._contexts: _LRU = _LRU(self.settings.cache_size)
+        self._features: LRUCache[int, torch.Tensor] = LRUCache(self.settings.cache_size)
+        self._contexts: LRUCache[int, Context] = LRUCache(self.settings.cache_size)
 
     def reset(self) -> None:
         """Forget all cached encodings (keys are only valid within one shot)."""

@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from .geometry import normalised_grid
+from ...coordinates import normalised_grid
 from .transformer import Block
 
 ANCHORS = 64

@@ -13,7 +13,6 @@ is kept in that precision).
 from __future__ import annotations
 
 import contextlib
-from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any, Iterator, Sequence
 
@@ -21,6 +20,7 @@ import numpy as np
 import torch
 
 from ...errors import UsageError
+from ...lru import LRUCache
 from ...types import PairFlow
 from ..dense_matching.adapter import certainty_to_mft, preprocess, warp_to_flow
 from .model import MatchResult, Pyramid, RoMa
@@ -156,7 +156,7 @@ class RoMaEstimator:
         self.settings = settings
         self.device = device
         self.dtype = dtype
-        self._cache: OrderedDict[int, FrameFeatures] = OrderedDict()
+        self._cache: LRUCache[int, FrameFeatures] = LRUCache(settings.cache_frames)
 
     def __call__(self, source: np.ndarray, target: np.ndarray) -> PairFlow:
         with self._running():
@@ -186,17 +186,14 @@ class RoMaEstimator:
 
     def _features(self, frames: Sequence[tuple[int, np.ndarray]]) -> dict[int, FrameFeatures]:
         """key -> features of these frames: cached ones reused, the others encoded together."""
-        found = {key: self._cache[key] for key, _ in frames if key in self._cache}
+        found = {key: features for key, _ in frames if (features := self._cache.get(key)) is not None}
         missing = list({key: image for key, image in frames if key not in found}.items())
         batch = self.settings.pair_batch
         for start in range(0, len(missing), batch):
             chunk = missing[start : start + batch]
             found.update(zip((key for key, _ in chunk), self._encode([image for _, image in chunk])))
-        for key, _ in frames:
-            self._cache[key] = found[key]
-            self._cache.move_to_end(key)
-        while len(self._cache) > self.settings.cache_frames:
-            self._cache.popitem(last=False)
+        for key, _ in frames:  # missing ones encoded in batches, so stored afterwards
+            self._cache.put(key, found[key])
         return found
 
     def _encode(self, images: list[np.ndarray]) -> list[FrameFeatures]:

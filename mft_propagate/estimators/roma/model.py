@@ -21,7 +21,7 @@ from torch import nn
 
 from .decoder import MatchDecoder, anchors_to_warp
 from .dinov2 import DinoV2ViTL14
-from .geometry import normalised_grid
+from ...coordinates import normalised_grid
 from .gp import GaussianProcess, GPTarget
 from .refiner import ConvRefiner
 from .vgg import VGG19BN

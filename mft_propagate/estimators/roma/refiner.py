@@ -10,7 +10,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .geometry import normalised_grid
+from ...coordinates import normalised_grid
 
 
 def local_correlation(x: torch.Tensor, y: torch.Tensor, warp: torch.Tensor, radius: int) -> torch.Tensor:
