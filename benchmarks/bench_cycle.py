@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from mft_propagate.commands.arguments import parse_size
+from mft_propagate.commands.arguments import frame_size
 from mft_propagate.commands.track import parse_backend_options
 from mft_propagate.estimators.registry import EstimatorOptions
 from mft_propagate.tracking.build import TrackerSpec, build_tracker
@@ -73,7 +73,7 @@ def main() -> None:
     parser.add_argument("--quality", default="standard")
     parser.add_argument("--backend-option", action="append", default=[], metavar="KEY=VALUE", help="as for the main job")
     args = parser.parse_args()
-    height, width = parse_size(args.size, "--size")
+    height, width = frame_size(args.size, "--size")
     frames = read_frames(args.clip, args.first, args.last, (width, height))
     spec = TrackerSpec(backend=args.backend, quality=args.quality, options=EstimatorOptions(device="cpu", extra=parse_backend_options(args.backend_option)))
     start = time.perf_counter()

@@ -34,20 +34,24 @@ DELTAS = (1, 2, 4, 8, 16, 32)
 def roma(extra: dict[str, Any], device: torch.device):
     """RoMa outdoor with synthetic weights, settings from `extra` (as EstimatorOptions.extra)."""
     from mft_propagate.estimators.roma import DINOV2_FILE, MATCHER_FILE, published_layout
-    from mft_propagate.estimators.roma.estimator import RoMaEstimator, RoMaSettings
+    from mft_propagate.estimators.roma.estimator import RoMaEstimator
+    from mft_propagate.estimators.roma.settings import RoMaSettings
+    from mft_propagate.estimators.settings import parse_settings
     from mft_propagate.estimators.roma.model import load_roma
 
     states = [synthetic_state_dict({"tensors": published_layout(name)}) for name in (MATCHER_FILE, DINOV2_FILE)]
-    return RoMaEstimator(load_roma(*states), RoMaSettings.from_extra(extra), device)
+    return RoMaEstimator(load_roma(*states), parse_settings(RoMaSettings, extra, "roma"), device)
 
 
 def dkm(extra: dict[str, Any], device: torch.device):
     """DKMv3 outdoor with synthetic weights, settings from `extra`."""
     from mft_propagate.estimators.dkm.checkpoint import dkm_from_state_dict, published_layout
-    from mft_propagate.estimators.dkm.estimator import DKMEstimator, DKMSettings
+    from mft_propagate.estimators.dkm.estimator import DKMEstimator
+    from mft_propagate.estimators.dkm.settings import DKMSettings
+    from mft_propagate.estimators.settings import parse_settings
 
     model = dkm_from_state_dict(synthetic_state_dict({"tensors": published_layout()}))
-    return DKMEstimator(model, device, settings=DKMSettings.from_extra(extra))
+    return DKMEstimator(model, device, settings=parse_settings(DKMSettings, extra, "dkm"))
 
 
 BACKENDS: dict[str, Callable[[dict[str, Any], torch.device], Any]] = {"roma": roma, "dkm": dkm}

@@ -108,19 +108,6 @@ def test_prefetcher_passes_estimator_errors_to_the_tracker():
     tracker.estimator.close()
 
 
-def test_backend_options_are_routed_to_ensemble_members():
-    from pathlib import Path
-
-    from mft_propagate.pipeline import TrackConfig
-
-    config = TrackConfig(
-        source=Path("x.mp4"), reference=0, out_dir=Path("o"), backend_options={"iterations": 6, "classical-wide.theta_rho": 0.3}
-    )
-    spec = config.tracker_spec()
-    assert spec.member_options("raft").extra == {"iterations": 6}
-    assert spec.member_options("classical-wide").extra == {"iterations": 6, "theta_rho": 0.3}
-
-
 def test_quality_presets_come_first_and_user_settings_override_them():
     from pathlib import Path
 

@@ -6,17 +6,17 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import UsageError
+from ..estimators.settings import parse_size
 
 
-def parse_size(text: str, option: str) -> tuple[int, int]:
-    """'WxH' -> (height, width)."""
-    try:
-        width, height = (int(v) for v in text.lower().split("x"))
-    except ValueError:
-        raise UsageError(f"{option} '{text}' is not WIDTHxHEIGHT; write it like 256x256.") from None
-    if width < 16 or height < 16:
-        raise UsageError(f"{option} '{text}' is too small; use at least 16x16.")
-    return height, width
+# Frames smaller than this a side are too thin to track (see classical_common.working_size).
+MIN_FRAME_SIDE = 16
+
+
+def frame_size(text: str, option: str) -> tuple[int, int]:
+    """(height, width) of a frame-size option, written as every size is (estimators.settings.
+    parse_size: 'WIDTHxHEIGHT' or N), at least MIN_FRAME_SIDE pixels a side."""
+    return parse_size(text, option, minimum=MIN_FRAME_SIDE)
 
 
 def path_argument(what: str) -> Callable[[str], Path]:

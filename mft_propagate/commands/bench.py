@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from ..errors import UsageError
-from .arguments import parse_size
+from .arguments import frame_size
 
 
 def _int_list(text: str, what: str) -> list[int]:
@@ -68,10 +68,10 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("--frames must be at least 2.")
     figures = run_benchmark(
         backends=[b.strip() for b in args.backends.split(",") if b.strip()],
-        size=parse_size(args.size, "--size"),
+        size=frame_size(args.size, "--size"),
         n_frames=args.frames,
         lengths=_int_list(args.lengths, "--lengths") if args.lengths else [],
-        memory_size=parse_size(args.memory_size, "--memory-size"),
+        memory_size=frame_size(args.memory_size, "--memory-size"),
         source=args.source,
         scales=_scales(args.scale),
         qualities=_qualities(args.qualities),

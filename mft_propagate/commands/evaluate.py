@@ -7,7 +7,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import UsageError
-from .arguments import parse_size
+from .arguments import frame_size
 
 STANDARD = "the standard set: 5 scenes of 256x256, 48 frames"
 SCENE_SETS: tuple[str, ...] = ("standard", "real")  # see _scene_set
@@ -112,7 +112,7 @@ def _scene_configs(args):
         seeds = [args.seed + i for i in range(count)]
     else:
         seeds = ([config.seed for config in base] + [1000 + i for i in range(count)])[:count]
-    height, width = parse_size(args.size, "--size") if args.size else (base[0].height, base[0].width)
+    height, width = frame_size(args.size, "--size") if args.size else (base[0].height, base[0].width)
     length = args.length or base[0].n_frames
     # From the set's first config, so that the real set keeps its texture clip.
     return [dataclasses.replace(base[0], height=height, width=width, n_frames=length, seed=seed) for seed in seeds]
@@ -136,7 +136,7 @@ def run(args: argparse.Namespace) -> int:
 
         if args.max_videos is not None and args.max_videos < 1:
             raise UsageError(f"--max-videos {args.max_videos} must be at least 1.")
-        size = parse_size(args.davis_size, "--davis-size")
+        size = frame_size(args.davis_size, "--davis-size")
         count = len(davis.load_tapvid_davis(args.davis))
         count = min(count, args.max_videos or count)
         videos = runner.davis_pairs(davis.davis_videos(args.davis, args.query_mode, size, args.max_videos))

@@ -28,7 +28,6 @@ from ..types import PairFlow
 from .classical_common import (
     DenseFlow,
     PREPARED_FRAMES,
-    config_from_extra,
     lands_outside,
     pixel_grid,
     prepared,
@@ -40,6 +39,7 @@ from .classical_common import (
     working_size,
 )
 from .registry import EstimatorOptions
+from .settings import parse_settings
 
 # The occlusion is a logistic centred (value 0.5) where the evidence reaches 1, e.g. the
 # forward-backward error equals its tolerance: 0.5 rejects exactly the links that fail the
@@ -118,7 +118,7 @@ class ClassicalConfig:
     sigma_photometric: float = 0.5
     window: int = 7
 
-    def validate(self) -> None:
+    def __post_init__(self) -> None:
         if self.preset not in PRESETS:
             raise UsageError(f"classical preset '{self.preset}' is unknown; use one of: {', '.join(PRESETS)}.")
         if self.max_side < 16:
@@ -245,10 +245,13 @@ class ClassicalEstimator:
         return to_pair_flow(flow, occlusion, sigma, self.device)
 
 
+SETTINGS = ClassicalConfig  # what options.extra may set (estimators.settings reads it)
+
+
 def build(options: EstimatorOptions) -> ClassicalEstimator:
     """The classical estimator for the given options (extra: any ClassicalConfig field by name;
     options.scale lowers max_side)."""
-    config = config_from_extra(ClassicalConfig, options.extra, "classical")
+    config = parse_settings(ClassicalConfig, options.extra, "classical")
     return ClassicalEstimator(replace(config, max_side=scaled_side(config.max_side, options.scale)), options.device)
 
 

@@ -1,5 +1,5 @@
-"""Helpers shared by the weights-free estimators: option parsing, working resolution, warping
-and packing numpy fields into a `PairFlow`.
+"""Helpers shared by the weights-free estimators: working resolution, warping, their frame
+cache and packing numpy fields into a `PairFlow`.
 
 Convention for every field here: numpy (H, W) or (H, W, C) float32 on a pixel grid whose
 pixel centres sit at integer coordinates; flows are (H, W, 2), pixels, x first (the numpy
@@ -7,8 +7,7 @@ form of mft_propagate.coordinates).
 """
 from __future__ import annotations
 
-import dataclasses
-from typing import Any, Callable, Hashable, TypeVar
+from typing import Callable, Hashable, TypeVar
 
 import cv2
 import numpy as np
@@ -19,7 +18,6 @@ from ..errors import UsageError
 from ..lru import LRUCache
 from ..types import PairFlow
 
-C = TypeVar("C")
 V = TypeVar("V")
 
 
@@ -58,31 +56,6 @@ class DenseFlow:
         self._dis.setFinestScale(self._finest_scale)
         start = None if initial is None else np.array(initial, dtype=np.float32, order="C")  # DIS writes into it
         return self._dis.calc(source, target, start)
-
-
-def config_from_extra(config_type: type[C], extra: dict[str, Any], backend: str) -> C:
-    """Build `config_type` (a dataclass) from its defaults overridden by `extra`.
-
-    Values are converted to the type of each field's default, so strings from a command
-    line work; an unknown name or an unconvertible value is a UsageError.
-    """
-    fields = {f.name: f for f in dataclasses.fields(config_type)}
-    values: dict[str, Any] = {}
-    for name, value in extra.items():
-        if name not in fields:
-            raise UsageError(
-                f"the {backend} backend has no setting '{name}'; use one of: {', '.join(sorted(fields))}."
-            )
-        kind = type(fields[name].default)
-        try:
-            values[name] = kind(value)
-        except (TypeError, ValueError):
-            raise UsageError(f"setting '{name}' of the {backend} backend must be a {kind.__name__}, got {value!r}.") from None
-    config = config_type(**values)
-    validate = getattr(config, "validate", None)
-    if validate is not None:
-        validate()
-    return config
 
 
 def working_size(height: int, width: int, max_side: int) -> tuple[int, int]:

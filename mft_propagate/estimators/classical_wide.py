@@ -26,10 +26,11 @@ from ..device import resolve_device
 from ..errors import UsageError
 from ..lru import LRUCache
 from ..types import PairFlow
-from .classical_common import PREPARED_FRAMES, DenseFlow, config_from_extra, lands_outside, pixel_grid, prepared, resize_to, sample_at, scaled_side, to_grey, to_pair_flow, working_size
+from .classical_common import PREPARED_FRAMES, DenseFlow, lands_outside, pixel_grid, prepared, resize_to, sample_at, scaled_side, to_grey, to_pair_flow, working_size
 from .classical_matches import Features, detect, match
 from .dense_matching.adapter import certainty_to_mft
 from .registry import EstimatorOptions
+from .settings import parse_settings
 
 OCCLUSION_THRESHOLD = 0.95
 
@@ -71,7 +72,7 @@ class WideConfig:
     residual_scale: float = 6.0
     theta_rho: float = 0.5
 
-    def validate(self) -> None:
+    def __post_init__(self) -> None:
         if self.refine not in REFINE_PRESETS:
             raise UsageError(f"classical-wide refine '{self.refine}' is unknown; use one of: {', '.join(REFINE_PRESETS)}.")
         if not 0.0 <= self.theta_rho <= 1.0:
@@ -245,7 +246,10 @@ class WideEstimator:
         return pair, rho_t.to(self.device)
 
 
+SETTINGS = WideConfig  # what options.extra may set (estimators.settings reads it)
+
+
 def build(options: EstimatorOptions) -> WideEstimator:
     """The classical-wide estimator (extra: any WideConfig field by name; options.scale lowers max_side)."""
-    config = config_from_extra(WideConfig, options.extra, "classical-wide")
+    config = parse_settings(WideConfig, options.extra, "classical-wide")
     return WideEstimator(replace(config, max_side=scaled_side(config.max_side, options.scale)), options.device)

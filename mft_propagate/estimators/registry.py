@@ -9,6 +9,7 @@ from typing import Any
 
 from ..errors import UsageError
 from ..types import Estimator
+from . import settings
 
 
 @dataclass
@@ -31,7 +32,9 @@ class EstimatorOptions:
 
 
 # name -> module; each module defines `build(options: EstimatorOptions) -> Estimator`,
-# `OCCLUSION_THRESHOLD: float` (the published threshold for MFT with that backend) and
+# `OCCLUSION_THRESHOLD: float` (the published threshold for MFT with that backend),
+# `SETTINGS` (the dataclass of its settings, read from options.extra by
+# estimators.settings.parse_settings) and
 # `QUALITY: dict` (quality name -> that preset's settings; 'standard' is the backend's defaults),
 # and may define `FALLBACK` (MFT's choice where every candidate is occluded; default 'first')
 # and `REFINES = True` when its estimator has `refine` (types.RefiningEstimator), and
@@ -59,6 +62,11 @@ def build_estimator(name: str, options: EstimatorOptions | None = None) -> Estim
 def occlusion_threshold(name: str) -> float:
     """The published MFT occlusion threshold for a backend (RAFT 0.02, RoMa / DKM 0.95)."""
     return float(_module(name).OCCLUSION_THRESHOLD)
+
+
+def setting_names(name: str) -> list[str]:
+    """The settings a backend takes in EstimatorOptions.extra, sorted (its SETTINGS' fields)."""
+    return settings.setting_names(_module(name).SETTINGS)
 
 
 def quality_settings(name: str, quality: str) -> dict[str, Any]:

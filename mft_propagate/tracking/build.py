@@ -1,9 +1,11 @@
 """One place that turns a tracking configuration into a tracker: backend names, quality preset,
 option routing, thresholds, strategy and ensemble.
 
-Option routing (one policy for every backend): a setting 'KEY' applies to every backend of the
-run and 'BACKEND.KEY' to that backend only; a quality preset's settings come first and the
-user's override them. Each backend's builder rejects a setting it does not have.
+Option routing (one policy for every backend): 'BACKEND.KEY' sets KEY for that backend only,
+and a plain 'KEY' for every backend of the run that has a setting KEY (an ensemble's
+`iterations=6` reaches RAFT, not RoMa); a key that no backend of the run has is an error, as is
+'BACKEND.KEY' for a KEY that backend lacks (settings are parsed by estimators.settings). A
+quality preset's settings come first and the user's override them.
 """
 from __future__ import annotations
 
@@ -18,6 +20,7 @@ from ..estimators.registry import (
     occlusion_threshold,
     mft_deltas,
     quality_settings,
+    setting_names,
     tracker_fallback,
 )
 from ..types import Estimator
@@ -71,16 +74,17 @@ class TrackerSpec:
         return f"ensemble({'+'.join(self.members)},{self.ensemble_strategy})"
 
     def member_options(self, backend: str) -> EstimatorOptions:
-        """The options `backend` is built with: its quality preset, then the user's settings."""
+        """The options `backend` is built with: its quality preset, then the user's settings
+        routed as the module docstring says. UsageError for a key no member of the run takes."""
         extra = dict(quality_settings(backend, self.quality))
         for key, value in self.options.extra.items():
             name, dot, setting = key.rpartition(".")
-            if not dot:
-                extra[key] = value
-            elif name == backend:
-                extra[setting] = value
-            elif name not in BACKENDS:
+            if dot and name not in BACKENDS:
                 raise UsageError(f"--backend-option {key}: '{name}' is not a backend; use BACKEND.KEY with one of: {', '.join(sorted(BACKENDS))}.")
+            if dot and name == backend:
+                extra[setting] = value  # the backend's parser rejects a setting it lacks
+            elif not dot and (key in setting_names(backend) or not any(key in setting_names(m) for m in self.members)):
+                extra[key] = value  # a key nobody takes goes on, so that the parser says why
         return replace(self.options, extra=extra)
 
     def deltas(self, backend: str) -> tuple[float, ...]:

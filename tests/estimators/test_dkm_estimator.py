@@ -12,12 +12,15 @@ import torch
 from mft_propagate.errors import UsageError
 from mft_propagate.estimators.dkm import OCCLUSION_THRESHOLD
 from mft_propagate.estimators.dkm.checkpoint import dkm_from_state_dict
-from mft_propagate.estimators.dkm.estimator import DKMEstimator, DKMSettings, out_of_memory_as_usage_error
+from mft_propagate.estimators.dense_matching.memory import out_of_memory_as_usage_error
+from mft_propagate.estimators.dkm.estimator import DKMEstimator, out_of_memory_advice
+from mft_propagate.estimators.dkm.settings import DKMSettings
+from mft_propagate.estimators.settings import parse_settings
 from mft_propagate.estimators.registry import EstimatorOptions, build_estimator, occlusion_threshold
 from synthetic_weights import load_schema, synthetic_state_dict
 
 SCHEMA = Path(__file__).resolve().parents[1] / "data" / "dkm" / "dkmv3_outdoor_schema.json"
-TINY = {"coarse_resolution": "64x64", "upsample_resolution": (96, 128)}
+TINY = {"coarse_resolution": "64x64", "upsample_resolution": "128x96"}
 
 
 # Network tests run on one intra-op thread (see tests/conftest.py).
@@ -31,7 +34,7 @@ def state_dict() -> dict[str, torch.Tensor]:
 
 @pytest.fixture(scope="module")
 def estimator(state_dict) -> DKMEstimator:
-    settings = DKMSettings.from_extra({**TINY, "max_batch": 2, "cache_size": 3})
+    settings = parse_dkm({**TINY, "max_batch": 2, "cache_size": 3})
     return DKMEstimator(dkm_from_state_dict(state_dict), torch.device("cpu"), settings=settings)
 
 
@@ -49,26 +52,36 @@ def test_registered_with_the_papers_occlusion_threshold():
     assert occlusion_threshold("dkm") == 0.95
 
 
+def parse_dkm(extra: dict) -> DKMSettings:
+    return parse_settings(DKMSettings, extra, "dkm")
+
+
 def test_settings_defaults_are_dkmv3_outdoor():
-    settings = DKMSettings.from_extra({"unrelated_option": 3})
+    settings = parse_dkm({})
     assert settings.coarse_resolution == (540, 720)
     assert settings.upsample_resolution == (864, 1152)
     assert settings.theta_rho == 0.5
 
 
 def test_settings_parse_resolutions():
-    settings = DKMSettings.from_extra({"coarse_resolution": "384x512", "upsample_resolution": "none", "theta_rho": 0.8})
+    settings = parse_dkm({"coarse_resolution": "512x384", "upsample_resolution": "none", "theta_rho": 0.8})
     assert settings.coarse_resolution == (384, 512) and settings.upsample_resolution is None
     assert settings.theta_rho == 0.8
-    assert DKMSettings.from_extra({"coarse_resolution": [96, 128], "upsample_resolution": (192, 256)}).upsample_resolution == (192, 256)
+    assert parse_dkm({"coarse_resolution": 96, "upsample_resolution": "256x192"}).upsample_resolution == (192, 256)
+
+
+def test_a_setting_dkm_does_not_have_is_a_usage_error():
+    with pytest.raises(UsageError, match="no setting 'pair_batch'"):
+        parse_dkm({"pair_batch": 3})
 
 
 @pytest.mark.parametrize(
     "extra",
     [
         {"coarse_resolution": "540 by 720"},
-        {"coarse_resolution": (16, 720)},
-        {"upsample_resolution": "400x600"},  # below the default coarse 540 x 720
+        {"coarse_resolution": "720x16"},
+        {"coarse_resolution": (540, 720)},  # sizes are written, not given as tuples
+        {"upsample_resolution": "600x400"},  # below the default coarse 720x540
         {"theta_rho": 1.5},
         {"max_batch": 0},
         {"cache_size": "many"},
@@ -76,7 +89,7 @@ def test_settings_parse_resolutions():
 )
 def test_bad_settings_are_usage_errors(extra):
     with pytest.raises(UsageError) as info:
-        DKMSettings.from_extra(extra)
+        parse_dkm(extra)
     assert next(iter(extra)) in str(info.value)
 
 
@@ -156,20 +169,20 @@ def test_frames_of_different_sizes_are_refused(estimator, frames):
 def test_running_out_of_cpu_memory_is_a_usage_error():
     settings = DKMSettings()
     with pytest.raises(UsageError) as info:
-        with out_of_memory_as_usage_error(torch.device("cpu"), settings):
+        with out_of_memory_as_usage_error(out_of_memory_advice(torch.device("cpu"), settings)):
             torch.empty(1 << 60, dtype=torch.uint8)
     message = str(info.value)
-    assert "540x720" in message and "coarse_resolution" in message
+    assert "720x540" in message and "coarse_resolution" in message
 
 
 def test_running_out_of_gpu_memory_is_a_usage_error():
     with pytest.raises(UsageError) as info:
-        with out_of_memory_as_usage_error(torch.device("cuda"), DKMSettings()):
+        with out_of_memory_as_usage_error(out_of_memory_advice(torch.device("cuda"), DKMSettings())):
             raise torch.OutOfMemoryError("CUDA out of memory. Tried to allocate 2.00 GiB")
     assert "cuda memory" in str(info.value)
 
 
 def test_other_runtime_errors_stay_tracebacks():
     with pytest.raises(RuntimeError, match="shape mismatch"):
-        with out_of_memory_as_usage_error(torch.device("cpu"), DKMSettings()):
+        with out_of_memory_as_usage_error(out_of_memory_advice(torch.device("cpu"), DKMSettings())):
             raise RuntimeError("shape mismatch")

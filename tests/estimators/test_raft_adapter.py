@@ -10,7 +10,8 @@ from synthetic_weights import synthetic_state_dict
 
 from mft_propagate.errors import UsageError
 from mft_propagate.estimators.raft import OCCLUSION_THRESHOLD, build
-from mft_propagate.estimators.raft.adapter import Padding, RaftEstimator, RaftSettings
+from mft_propagate.estimators.raft.adapter import Padding, RaftEstimator
+from mft_propagate.estimators.raft.settings import RaftSettings
 from mft_propagate.estimators.raft.checkpoint import CHECKPOINT
 from mft_propagate.estimators.registry import EstimatorOptions, build_estimator, occlusion_threshold
 from mft_propagate.types import PairFlow

@@ -15,18 +15,14 @@ from mft_propagate.errors import UsageError
 from mft_propagate.types import PairFlow
 from mft_propagate.estimators.registry import EstimatorOptions, build_estimator, occlusion_threshold
 from mft_propagate.estimators.roma import build
-from mft_propagate.estimators.roma.estimator import (
-    RoMaEstimator,
-    RoMaSettings,
-    is_out_of_memory,
-    memory_errors_as_usage,
-    pair_flow,
-)
+from mft_propagate.estimators.roma.estimator import RoMaEstimator, out_of_memory_advice, pair_flow
+from mft_propagate.estimators.roma.settings import RoMaSettings
+from mft_propagate.estimators.dense_matching.memory import is_out_of_memory, out_of_memory_as_usage_error
 from mft_propagate.coordinates import normalised_grid
 from mft_propagate.estimators.roma.model import MatchResult, RoMa
 from test_roma_model import synthetic_roma  # the session's one synthetic RoMa
 
-TINY = RoMaSettings(coarse=(28, 28), upsample=(56, 56))
+TINY = RoMaSettings(coarse_resolution=(28, 28), upsample_resolution=(56, 56))
 
 
 @pytest.fixture
@@ -89,7 +85,7 @@ def test_call_gives_a_pair_flow_on_the_source_grid(single):
 
 
 def test_pairs_equal_single_calls_and_reuse_cached_frames(model, frames, single):
-    estimator = RoMaEstimator(model, RoMaSettings(coarse=(28, 28), upsample=(56, 56), pair_batch=2), torch.device("cpu"))
+    estimator = RoMaEstimator(model, RoMaSettings(coarse_resolution=(28, 28), upsample_resolution=(56, 56), max_batch=2), torch.device("cpu"))
     batched = estimator.pairs([(0, frames[0]), (2, frames[2]), (3, frames[3])], (4, frames[4]))  # batches of 2 and 1
     assert len(batched) == 3
     for got, expected in zip(batched, (single, estimator(frames[2], frames[4]), estimator(frames[3], frames[4]))):
@@ -103,7 +99,7 @@ def test_pairs_equal_single_calls_and_reuse_cached_frames(model, frames, single)
 
 
 def test_coarse_only_lru_cache_keeps_the_most_recent_frames(model, frames):
-    settings = RoMaSettings(coarse=(28, 42), upsample=None, cache_frames=2)
+    settings = RoMaSettings(coarse_resolution=(28, 42), upsample_resolution=None, cache_size=2)
     estimator = RoMaEstimator(model, settings, torch.device("cpu"))
     estimator.pairs([(0, frames[0])], (1, frames[1]))
     (out,) = estimator.pairs([(0, frames[0])], (2, frames[2]))  # 0 is used again, so 1 goes
@@ -114,20 +110,20 @@ def test_coarse_only_lru_cache_keeps_the_most_recent_frames(model, frames):
 
 def test_settings_reject_sizes_dino_cannot_take():
     with pytest.raises(UsageError, match="multiples of 14"):
-        RoMaSettings(coarse=(100, 100))
+        RoMaSettings(coarse_resolution=(100, 100))
     with pytest.raises(UsageError, match="theta_rho"):
         RoMaSettings(theta_rho=2.0)
 
 
 def test_out_of_memory_becomes_a_usage_error_suggesting_a_lower_resolution():
     with pytest.raises(UsageError, match="lower resolution"):
-        with memory_errors_as_usage(TINY, torch.device("cpu")):
+        with out_of_memory_as_usage_error(out_of_memory_advice(TINY, torch.device("cpu"))):
             raise RuntimeError("[enforce fail at alloc_cpu.cpp:118] . DefaultCPUAllocator: not enough memory: you tried to allocate 9 GB.")
     with pytest.raises(UsageError, match="coarse 28x28 and upsample 56x56"):
-        with memory_errors_as_usage(TINY, torch.device("cuda")):
+        with out_of_memory_as_usage_error(out_of_memory_advice(TINY, torch.device("cuda"))):
             raise torch.cuda.OutOfMemoryError("CUDA out of memory. Tried to allocate 2.00 GiB")
     with pytest.raises(RuntimeError, match="shape mismatch"):
-        with memory_errors_as_usage(TINY, torch.device("cpu")):
+        with out_of_memory_as_usage_error(out_of_memory_advice(TINY, torch.device("cpu"))):
             raise RuntimeError("shape mismatch")
     assert not is_out_of_memory(ValueError("out of memory"))
 

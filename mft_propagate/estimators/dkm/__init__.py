@@ -3,6 +3,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from .settings import DKMSettings
+
+SETTINGS = DKMSettings
+
 if TYPE_CHECKING:
     from ..registry import EstimatorOptions
     from .estimator import DKMEstimator
@@ -19,15 +23,17 @@ def build(options: "EstimatorOptions") -> "DKMEstimator":
     looked up in --weights DIR, $MFT_PROPAGATE_WEIGHTS, ~/.cache/mft_propagate. Raises
     UsageError before any frame is read when the file is missing or not the published layout,
     or the device / precision / settings are not usable. Settings (DKMSettings) by name in
-    options.extra: coarse_resolution, upsample_resolution, theta_rho, cache_size, max_batch.
+    options.extra: coarse_resolution, upsample_resolution, theta_rho, cache_size, max_batch,
+    weights_file.
     """
     from ...device import resolve_device, resolve_precision
     from ...weights import weights_path
     from .checkpoint import CHECKPOINT, load_dkm
-    from .estimator import DKMEstimator, DKMSettings
+    from ..settings import parse_settings
+    from .estimator import DKMEstimator
 
     device = resolve_device(options.device)
     dtype = resolve_precision(options.precision, device)
-    settings = DKMSettings.from_extra(options.extra)
-    path = weights_path(CHECKPOINT, options.weights_dir, options.extra.get("weights_file"))
+    settings = parse_settings(DKMSettings, options.extra, "dkm")
+    path = weights_path(CHECKPOINT, options.weights_dir, settings.weights_file or None)
     return DKMEstimator(load_dkm(path), device, dtype, settings)

@@ -1,114 +1,30 @@
 """DKMv3 as an MFT estimator: uint8 frames in, PairFlow out, each frame encoded once per shot."""
 from __future__ import annotations
 
-import re
 from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Any, Iterator, Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 import torch
 
-from ...errors import UsageError
 from ...lru import LRUCache
 from ...types import PairFlow
 from ..inputs import common_size
 from ..dense_matching.adapter import certainty_to_mft, preprocess, warp_to_flow
+from ..dense_matching.memory import out_of_memory_as_usage_error
+from ..settings import Size, format_size
 from .model import DKMv3, Pyramid
+from .settings import DKMSettings
 
-Resolution = tuple[int, int]
-# The coarsest stride is 32: below this a working resolution has no coarse grid left to match.
-MIN_RESOLUTION = 32
-
-
-@dataclass
-class DKMSettings:
-    """How the estimator runs DKM (names as in EstimatorOptions.extra).
-
-    coarse_resolution: (h, w) of the full matching pass; DKMv3 outdoor's 540 x 720.
-    upsample_resolution: (h, w) of the refinement-only pass (strides 8..1) that starts from the
-        upsampled coarse warp, as DKM's `upsample_preds`; 864 x 1152, or None to skip it.
-    theta_rho: certainty above which a match counts as exact (sigma 0), else sigma**2 = 1000.
-        The paper leaves its value open; 0.5 is the certainty sigmoid's own decision boundary
-        (DKM trains it with binary cross-entropy on whether the match agrees with the scene's
-        depth), so a link counts as exact when DKM deems it more likely right than wrong. Far lower values (towards DKM's
-        0.05 sampling threshold, which MFT's occlusion threshold 0.95 already mirrors) make
-        every visible link exact and reduce MFT to always taking the direct match.
-    cache_size: frames whose pyramids are kept (LRU); MFT's 32-frame window plus the
-        reference and the current frame is 34.
-    max_batch: most pairs of one target matched together.
-    Frames are stretched to these resolutions whatever their aspect ratio, as DKM does.
-    """
-
-    coarse_resolution: Resolution = (540, 720)
-    upsample_resolution: Resolution | None = (864, 1152)
-    theta_rho: float = 0.5
-    cache_size: int = 34
-    max_batch: int = 4
-
-    @classmethod
-    def from_extra(cls, extra: dict[str, Any]) -> "DKMSettings":
-        """The settings named in EstimatorOptions.extra (unknown names are other backends').
-
-        Resolutions: '540x720', (540, 720) or [540, 720], height first; upsample_resolution
-        also None, 'none' or 'off' to skip the refinement pass. UsageError for bad values."""
-        settings = cls()
-        if "coarse_resolution" in extra:
-            settings.coarse_resolution = _resolution("coarse_resolution", extra["coarse_resolution"])
-        if "upsample_resolution" in extra:
-            value = extra["upsample_resolution"]
-            off = value is None or value is False or (isinstance(value, str) and value.strip().lower() in ("none", "off", ""))
-            settings.upsample_resolution = None if off else _resolution("upsample_resolution", value)
-        if "theta_rho" in extra:
-            theta = extra["theta_rho"]
-            if isinstance(theta, bool) or not isinstance(theta, (int, float)) or not 0.0 <= theta <= 1.0:
-                raise UsageError(f"the DKM setting theta_rho={theta!r} must be a certainty between 0 and 1.")
-            settings.theta_rho = float(theta)
-        for name in ("cache_size", "max_batch"):
-            if name in extra:
-                value = extra[name]
-                if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                    raise UsageError(f"the DKM setting {name}={value!r} must be a whole number of at least 1.")
-                setattr(settings, name, value)
-        up = settings.upsample_resolution
-        if up is not None and (up[0] < settings.coarse_resolution[0] or up[1] < settings.coarse_resolution[1]):
-            raise UsageError(
-                f"the DKM upsample_resolution {up[0]}x{up[1]} is below the coarse_resolution "
-                f"{settings.coarse_resolution[0]}x{settings.coarse_resolution[1]}; raise it or set it to none."
-            )
-        return settings
-
-
-def _resolution(name: str, value: Any) -> Resolution:
-    """(h, w) from 'HxW' or a pair of whole numbers, each at least MIN_RESOLUTION."""
-    if isinstance(value, str):
-        match = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", value)
-        pair = (int(match[1]), int(match[2])) if match else None
-    elif isinstance(value, (tuple, list)) and len(value) == 2 and all(isinstance(v, int) and not isinstance(v, bool) for v in value):
-        pair = (int(value[0]), int(value[1]))
-    else:
-        pair = None
-    if pair is None or min(pair) < MIN_RESOLUTION:
-        raise UsageError(f"the DKM setting {name}={value!r} must be HEIGHTxWIDTH in pixels, each at least {MIN_RESOLUTION}, e.g. 540x720.")
-    return pair
-
-
-@contextmanager
-def out_of_memory_as_usage_error(device: torch.device, settings: DKMSettings) -> Iterator[None]:
-    """Turn running out of GPU or CPU memory into a UsageError that says how to need less."""
-    try:
-        yield
-    except RuntimeError as exc:  # torch.OutOfMemoryError is a RuntimeError; the CPU allocator raises a plain one
-        message = str(exc)
-        if not (isinstance(exc, torch.OutOfMemoryError) or "out of memory" in message or "can't allocate memory" in message):
-            raise
-        h, w = settings.coarse_resolution
-        up = settings.upsample_resolution
-        refined = f" refined at {up[0]}x{up[1]}" if up else ""
-        raise UsageError(
-            f"the dkm backend ran out of {device.type} memory matching at {h}x{w}{refined}; set a lower "
-            "coarse_resolution and upsample_resolution (e.g. 384x512 and none) or a smaller max_batch or cache_size."
-        ) from None
+def out_of_memory_advice(device: torch.device, settings: DKMSettings) -> str:
+    """What a user who ran DKM out of memory can change."""
+    up = settings.upsample_resolution
+    refined = f" refined at {format_size(up)}" if up else ""
+    return (
+        f"the dkm backend ran out of {device.type} memory matching at {format_size(settings.coarse_resolution)}{refined}; set a lower "
+        "coarse_resolution and upsample_resolution (e.g. 512x384 and none) or a smaller max_batch or cache_size."
+    )
 
 
 @dataclass
@@ -174,7 +90,7 @@ class DKMEstimator:
         fine = self.model.encode(preprocess(image, up, self.device), max_stride=8) if up else None
         return _Encoded(coarse, fine)
 
-    def _match(self, sources: list[_Encoded], target: _Encoded, size: Resolution) -> list[PairFlow]:
+    def _match(self, sources: list[_Encoded], target: _Encoded, size: Size) -> list[PairFlow]:
         coarse = {s: torch.cat([e.coarse[s] for e in sources]) for s in target.coarse}
         fine = {s: torch.cat([e.fine[s] for e in sources]) for s in target.fine} if target.fine is not None else None
         warp, certainty = self.model.match_pyramids(coarse, target.coarse, fine, target.fine)
@@ -190,10 +106,10 @@ class DKMEstimator:
         """No autograd; autocast to the chosen precision on the GPU (the GP solve stays float32);
         running out of memory becomes a UsageError."""
         autocast = torch.autocast(self.device.type, dtype=self.dtype, enabled=self.dtype != torch.float32)
-        with out_of_memory_as_usage_error(self.device, self.settings), torch.inference_mode(), autocast:
+        with out_of_memory_as_usage_error(out_of_memory_advice(self.device, self.settings)), torch.inference_mode(), autocast:
             yield
 
 
-def _frame_size(*images: np.ndarray) -> Resolution:
+def _frame_size(*images: np.ndarray) -> Size:
     """The (H, W) shared by all frames; ValueError for non-RGB-uint8 or mixed sizes."""
     return common_size("DKM", *images)

@@ -3,6 +3,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from .settings import RaftSettings
+
+SETTINGS = RaftSettings
+
 if TYPE_CHECKING:
     from ..registry import EstimatorOptions
     from .adapter import RaftEstimator
@@ -19,15 +23,16 @@ def build(options: "EstimatorOptions") -> "RaftEstimator":
     file looked up in --weights DIR, $MFT_PROPAGATE_WEIGHTS, ~/.cache/mft_propagate. Raises
     UsageError before any frame is read when the file is missing or not the published layout,
     or the device / precision / settings are not usable. Settings (RaftSettings) by name in
-    options.extra: iterations, cache_size, max_batch, batch_memory_mb.
+    options.extra: iterations, cache_size, max_batch, batch_memory_mb, weights_file.
     """
     from ...device import resolve_device, resolve_precision
     from ...weights import weights_path
-    from .adapter import RaftEstimator, RaftSettings
+    from ..settings import parse_settings
+    from .adapter import RaftEstimator
     from .checkpoint import CHECKPOINT, load_raft
 
     device = resolve_device(options.device)
     dtype = resolve_precision(options.precision, device)
-    settings = RaftSettings.from_extra(options.extra)
-    path = weights_path(CHECKPOINT, options.weights_dir, options.extra.get("weights_file"))
+    settings = parse_settings(RaftSettings, options.extra, "raft")
+    path = weights_path(CHECKPOINT, options.weights_dir, settings.weights_file or None)
     return RaftEstimator(load_raft(path), device, dtype, settings)

@@ -2,8 +2,7 @@
 from __future__ import annotations
 
 from contextlib import contextmanager
-from dataclasses import dataclass, fields
-from typing import Any, Iterator, Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 import torch
@@ -13,39 +12,12 @@ from ...errors import UsageError
 from ...lru import LRUCache
 from ...types import PairFlow
 from ..inputs import common_size
-from .model import ITERATIONS, RAFT, Context, RaftOutput
+from .model import RAFT, Context, RaftOutput
+from .settings import RaftSettings
 
 # The coarsest correlation level pools 64x64 padded pixels into one; smaller frames leave it
 # empty.
 MIN_PADDED_SIZE = 64
-
-
-@dataclass
-class RaftSettings:
-    """How the estimator runs the network.
-
-    iterations: refinement steps (MFT uses 12).
-    cache_size: frames whose encodings are kept (LRU). MFT's 32-frame window plus the
-        reference and the current frame is 34.
-    max_batch: most pairs of one target refined together.
-    batch_memory_mb: bound on the correlation pyramids of one batch, MiB (each pair's is
-        4/3 (H*W/64)**2 float32), so large frames fall back to smaller batches, down to one pair.
-    """
-
-    iterations: int = ITERATIONS
-    cache_size: int = 34
-    max_batch: int = 8
-    batch_memory_mb: int = 4096
-
-    @classmethod
-    def from_extra(cls, extra: dict[str, Any]) -> "RaftSettings":
-        """The settings named in EstimatorOptions.extra (unknown names are other backends')."""
-        settings = cls(**{f.name: extra[f.name] for f in fields(cls) if f.name in extra})
-        for f in fields(cls):
-            value = getattr(settings, f.name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise UsageError(f"the RAFT setting {f.name}={value!r} must be a whole number of at least 1.")
-        return settings
 
 
 class Padding:

@@ -13,9 +13,8 @@ from torch import nn
 
 from .correlation import CorrelationPyramid
 from .encoder import Encoder
+from .settings import ITERATIONS
 from .update import CONTEXT, HIDDEN, OcclusionUncertaintyBlock, UpdateBlock
-
-ITERATIONS = 12  # MFT's setting for this checkpoint
 
 
 @dataclass

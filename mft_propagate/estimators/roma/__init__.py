@@ -1,10 +1,10 @@
 """The `roma` backend: RoMa (outdoor) dense matching as an MFT estimator.
 
-options.extra (all optional):
-    coarse_resolution: 560, '560x560' or (h, w), multiples of 14; default 560 x 560
-    upsample_resolution: the same forms, or None / 'none' for the coarse pass only; default 864 x 864
-    theta_rho: certainty above which sigma = 0 (else sqrt(1000)); default 0.5 (see estimator.py)
-    cache_frames: frames whose features are kept; default 34. pair_batch: pairs decoded at once; default 8
+options.extra (all optional; settings.RoMaSettings, read by estimators.settings):
+    coarse_resolution: WIDTHxHEIGHT or N, multiples of 14; default 560 (560x560)
+    upsample_resolution: the same, or 'none' for the coarse pass only; default 864 (864x864)
+    theta_rho: certainty above which sigma = 0 (else sqrt(1000)); default 0.5 (see settings.py)
+    cache_size: frames whose features are kept; default 34. max_batch: pairs decoded at once; default 8
     weights_files: {"roma_outdoor.pth": path, "dinov2_vitl14_pretrain.pth": path} instead of the lookup
 """
 from __future__ import annotations
@@ -16,6 +16,9 @@ from typing import TYPE_CHECKING, Any
 
 from ...errors import UsageError
 from ...weights import layout_problems, locate, read_state_dict
+from .settings import RoMaSettings
+
+SETTINGS = RoMaSettings
 
 if TYPE_CHECKING:
     from ..registry import EstimatorOptions
@@ -38,18 +41,18 @@ def build(options: "EstimatorOptions") -> "RoMaEstimator":
     weights, before any frame is read.
     """
     from ...device import resolve_device, resolve_precision
-    from .estimator import RoMaEstimator, RoMaSettings
+    from ..settings import parse_settings
+    from .estimator import RoMaEstimator
 
-    settings = RoMaSettings.from_extra(options.extra)
+    settings = parse_settings(RoMaSettings, options.extra, "roma")
     device = resolve_device(options.device)
     dtype = resolve_precision(options.precision, device)
-    model = _load(_weight_paths(options.extra.get("weights_files"), options.weights_dir))
+    model = _load(_weight_paths(settings.weights_files, options.weights_dir))
     return RoMaEstimator(model, settings, device, dtype)
 
 
-def _weight_paths(explicit: dict[str, Any] | None, weights_dir: Path | None) -> dict[str, Path]:
+def _weight_paths(explicit: dict[str, Any], weights_dir: Path | None) -> dict[str, Path]:
     """{file name: path} for both checkpoints: explicit paths where given, else the lookup."""
-    explicit = dict(explicit or {})
     unknown = sorted(set(explicit) - {MATCHER_FILE, DINOV2_FILE})
     if unknown:
         raise UsageError(f"weights_files names {', '.join(unknown)}; RoMa uses {MATCHER_FILE} and {DINOV2_FILE}.")
