@@ -17,6 +17,7 @@ from mft_propagate.benchmark import run_benchmark
 from mft_propagate.estimators.registry import EstimatorOptions
 from mft_propagate.evaluation import runner
 from mft_propagate.evaluation.scenes import real_texture_scenes, standard_scenes
+from mft_propagate.output.atomic import atomic_write
 from mft_propagate.tracking.build import QUALITIES
 
 
@@ -66,7 +67,7 @@ def main() -> None:
         ax.grid(alpha=0.3)
         ax.legend()
         fig.tight_layout()
-        fig.savefig(args.plot, dpi=120)
+        atomic_write(args.plot, lambda temporary: fig.savefig(temporary, dpi=120, format=Path(args.plot).suffix.lstrip(".") or "png"))
         print(f"wrote {args.plot}")
 
 

@@ -11,14 +11,15 @@ Then, for instance:
 from __future__ import annotations
 
 import argparse
-import os
 from pathlib import Path
 
 import av
 import cv2
 import numpy as np
 
+from mft_propagate.coordinates import outside
 from mft_propagate.evaluation.scenes import Scene, SceneConfig, generate_scene
+from mft_propagate.output.atomic import atomic_write
 
 CONFIG = SceneConfig(height=270, width=480, n_frames=72, seed=13, speed=2.5, noise=1.0, blur=0.5)
 FPS = 24
@@ -26,15 +27,17 @@ CRF = 18
 
 
 def write_h264(frames: np.ndarray, path: Path, fps: int = FPS, crf: int = CRF) -> None:
-    """(T, H, W, 3) uint8 RGB -> H.264 yuv420p mp4, written under a temporary name first."""
-    temporary = path.with_name(f".{path.stem}.part{path.suffix}")
-    with av.open(str(temporary), "w") as container:
-        stream = container.add_stream("libx264", rate=fps, options={"crf": str(crf), "preset": "slow"})
-        stream.width, stream.height, stream.pix_fmt = frames.shape[2], frames.shape[1], "yuv420p"
-        for frame in frames:
-            container.mux(stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")))
-        container.mux(stream.encode())
-    os.replace(temporary, path)
+    """(T, H, W, 3) uint8 RGB -> H.264 yuv420p mp4, written atomically (output.atomic)."""
+
+    def write(temporary: Path) -> None:
+        with av.open(str(temporary), "w", format="mp4") as container:  # the temporary name has no .mp4
+            stream = container.add_stream("libx264", rate=fps, options={"crf": str(crf), "preset": "slow"})
+            stream.width, stream.height, stream.pix_fmt = frames.shape[2], frames.shape[1], "yuv420p"
+            for frame in frames:
+                container.mux(stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")))
+            container.mux(stream.encode())
+
+    atomic_write(path, write)
 
 
 def occluded_sprite(scene: Scene) -> int:
@@ -42,7 +45,7 @@ def occluded_sprite(scene: Scene) -> int:
     leaving the frame): the layer where held-back paint shows best."""
     x, y = scene.positions[:, 0], scene.positions[:, 1]
     h, w = scene.layer.shape
-    covered = (x >= 0) & (x < w) & (y >= 0) & (y < h) & ~scene.visible[:, 0]
+    covered = ~outside(x, y, w, h) & ~scene.visible[:, 0]
     sprites = [k for k in np.unique(scene.layer) if k > 0]
     return max(sprites, key=lambda k: covered[:, scene.layer == k].mean())
 
@@ -81,9 +84,8 @@ def main() -> int:
     scene = generate_scene(CONFIG)
     write_h264(scene.frames, args.out / "shot.mp4")
     paint = paint_letters(scene, occluded_sprite(scene))
-    temporary = args.out / ".paint.part.png"
-    cv2.imwrite(str(temporary), cv2.cvtColor(paint, cv2.COLOR_RGBA2BGRA))
-    os.replace(temporary, args.out / "paint.png")
+    _, png = cv2.imencode(".png", cv2.cvtColor(paint, cv2.COLOR_RGBA2BGRA))
+    atomic_write(args.out / "paint.png", lambda temporary: temporary.write_bytes(png.tobytes()))
     print(f"wrote {args.out / 'shot.mp4'} ({(args.out / 'shot.mp4').stat().st_size / 1e6:.2f} MB) and {args.out / 'paint.png'}")
     return 0
 

@@ -16,7 +16,7 @@ _PNG_END = b"IEND\xaeB`\x82"
 _JPEG_END = b"\xff\xd9"
 # Decoders ignore bytes after the end marker; some writers leave a few.
 _TAIL = 1024
-_EXR_MAGIC = b"v/1\x01"
+EXR_MAGIC = b"v/1\x01"
 _EXR_UNPARSED_FLAGS = 0x200 | 0x800 | 0x1000  # tiled, deep, multi-part
 # Scanlines per chunk of each compression (OpenEXR's numbering).
 _EXR_LINES = {0: 1, 1: 1, 2: 1, 3: 16, 4: 32, 5: 16, 6: 32, 7: 32, 8: 32, 9: 256}
@@ -48,7 +48,7 @@ def _ends_with(handle, marker: bytes, kind: str) -> str | None:
 def _exr(handle) -> str | None:
     data = handle.read(64 * 1024)  # the header of a flow file is well under 1 KB
     size = handle.seek(0, os.SEEK_END)
-    if data[:4] != _EXR_MAGIC:
+    if data[:4] != EXR_MAGIC:
         return None  # not OpenEXR at all: its reader will say so
     (version,) = struct.unpack_from("<i", data, 4)
     if version & _EXR_UNPARSED_FLAGS:

@@ -95,7 +95,7 @@ class MFTReadFlows:
         return ";".join(f"{p.name}:{p.stat().st_mtime_ns}" for p in sorted(path.glob("*.exr")))
 
     def read(self, folder: str):
-        from mft_propagate.composite.flows import FlowsFolder
+        from mft_propagate.output.flows import FlowsFolder
 
         sequence = FlowsFolder.open(_folder(folder))
         n, height, width = len(sequence), sequence.height, sequence.width

@@ -5,6 +5,6 @@ with occlusion-aware alpha, composited over the plate.
 - warp.py: `warp_forward` (splat along MFT's flow), `warp_stmap` (lookup through an STMap),
   `occlusion_alpha`
 - composite.py: `over`, `unpremultiply`; images.py: per-frame EXR / PNG files
-- flows.py: `FlowsFolder` (a checked folder of flow EXRs); preview.py: `PreviewWriter` (H.264)
+- preview.py: `PreviewWriter` (H.264); the flows are read through output.flows.FlowsFolder
 - shot.py: `warp_shot(flows_dir, paint, out_dir, plate=None, preview=None, options=WarpOptions())`
 """

@@ -14,7 +14,7 @@ from ..errors import UsageError
 from ..output.folder import refuse_input_files, refuse_input_folder
 from ..output.stmap import stmap_to_pixels
 from .composite import over, to_uint8
-from .flows import FlowsFolder
+from ..output.flows import FlowsFolder
 from .images import FORMATS, image_path, write_rgb, write_rgba
 from .paint import Paint, load_paint
 from .preview import PreviewWriter

@@ -1,4 +1,5 @@
-"""Writing and reading the per-frame OpenEXR output, and the STMap layer it carries."""
+"""Every write and read of the per-frame OpenEXR output (exr.py; a checked folder of them,
+flows.py; describing any EXR, info.py), and the STMap layer it carries."""
 from .exr import frame_path, read_frame, write_frame
 from .frame import FlowFrame, FrameInfo
 from .stmap import compute_stmap, pixels_to_stmap, reference_coordinates, stmap_to_pixels

@@ -1,4 +1,5 @@
-"""The per-frame OpenEXR files: the contract with compositors (see docs/DESIGN.md).
+"""The per-frame OpenEXR files: the contract with compositors (see docs/DESIGN.md). Our own
+files are written and read with OpenEXR only (info.py describes them with it too).
 
 Single-part scanline EXR, data window = display window = the shot's size, channels
 
@@ -20,7 +21,6 @@ from typing import Any, Mapping
 
 import numpy as np
 import OpenEXR
-import OpenImageIO as oiio
 import torch
 
 from ..errors import UsageError, one_line
@@ -159,10 +159,9 @@ def first_difference(a: FrameInfo, b: FrameInfo) -> tuple[str, Any, Any] | None:
     return None
 
 
-def read_header(path: str | os.PathLike) -> tuple[FrameInfo, tuple[int, int]]:
-    """(info, (height, width)) of an output file, from its header only, after checking that
-    the file is complete. UsageError for a missing, truncated or foreign file."""
-    path = Path(path)
+def _complete_header(path: Path) -> dict[str, Any]:
+    """The header of an OpenEXR file, after checking that the file is complete (so that the
+    library never meets a truncated one). UsageError for a missing, truncated or foreign file."""
     if not path.is_file():
         raise UsageError(f"{path} does not exist; pass an .exr file written by mft-propagate.")
     try:
@@ -172,45 +171,41 @@ def read_header(path: str | os.PathLike) -> tuple[FrameInfo, tuple[int, int]]:
         raise UsageError(f"{path} is not a readable OpenEXR file; write it again with mft-propagate.") from None
     if reason is not None:
         raise UsageError(f"{path} is truncated ({reason}); write it again, e.g. with --resume.")
+    return header
+
+
+def read_header(path: str | os.PathLike) -> tuple[FrameInfo, tuple[int, int]]:
+    """(info, (height, width)) of an output file, from its header only, after checking that
+    the file is complete. UsageError for a missing, truncated or foreign file."""
+    path = Path(path)
+    header = _complete_header(path)
     low, high = header["dataWindow"]
     return frame_info(header, path), (int(high[1] - low[1] + 1), int(high[0] - low[0] + 1))
 
 
 def read_frame(path: str | os.PathLike) -> FlowFrame:
     """Read a file written by write_frame() back into a FlowFrame (float32 CPU tensors;
-    sigma = sqrt(variance)). Raises UsageError for a missing or corrupt file or one that is
-    not an mft-propagate output (missing channels or attributes)."""
+    sigma = sqrt(variance)). Raises UsageError for a missing, truncated or corrupt file or one
+    that is not an mft-propagate output (missing channels or attributes)."""
     path = Path(path)
-    if not path.is_file():
-        raise UsageError(f"{path} does not exist; pass an .exr file written by mft-propagate.")
-    # OpenImageIO rather than OpenEXR here: it reports damaged files as errors, quietly.
-    image = oiio.ImageInput.open(str(path))
-    if image is None or image.format_name() != "openexr":
-        oiio.geterror()
-        raise UsageError(f"{path} is not a readable OpenEXR file; pass an .exr file written by mft-propagate.")
+    header = _complete_header(path)
+    names = {channel.name for channel in header["channels"]}
+    missing = [name for name in CHANNELS if name not in names]
+    if missing:
+        raise UsageError(f"{path} lacks the channel(s) {', '.join(missing)}; it is not an mft-propagate flow file.")
+    info = frame_info(header, path)
     try:
-        spec = image.spec()
-        names = list(spec.channelnames)
-        missing = [name for name in CHANNELS if name not in names]
-        if missing:
-            raise UsageError(
-                f"{path} lacks the channel(s) {', '.join(missing)}; it is not an mft-propagate flow file."
-            )
-        info = frame_info({a.name: a.value for a in spec.extra_attribs}, path)
-        pixels = image.read_image(0, 0, 0, spec.nchannels, "float")
-        if pixels is None:
-            raise UsageError(f"{path} is damaged ({one_line(image.geterror())}); write it again.")
-    finally:
-        image.close()
-    planes = torch.from_numpy(np.ascontiguousarray(np.moveaxis(pixels.reshape(spec.height, spec.width, -1), -1, 0)))
+        channels = OpenEXR.File(str(path), separate_channels=True).channels()
+    except (RuntimeError, ValueError) as exc:  # how OpenEXR reports a file it cannot decode
+        raise UsageError(f"{path} is damaged ({one_line(str(exc))}); write it again.") from None
 
-    def tensor(*channels: str) -> torch.Tensor:
-        return planes[[names.index(c) for c in channels]].float().contiguous()
+    def tensor(*names: str) -> torch.Tensor:
+        return torch.from_numpy(np.stack([channels[name].pixels for name in names]).astype(np.float32))
 
     result = PairFlow(
         flow=tensor("flow.u", "flow.v"),
         occlusion=tensor("occlusion.Y"),
         sigma=tensor("variance.Y").clamp_min(0.0).sqrt(),
     )
-    position_source = tensor(ENSEMBLE_CHANNEL) if ENSEMBLE_CHANNEL in names else None
+    position_source = tensor(ENSEMBLE_CHANNEL) if ENSEMBLE_CHANNEL in channels else None
     return FlowFrame(result, tensor("stmap.R", "stmap.G"), tensor("stmap.A"), info, position_source)

@@ -5,7 +5,7 @@ import pytest
 import torch
 from synthetic_shot import Shot, away_from_edges, paint_field
 
-from mft_propagate.composite.flows import FlowsFolder
+from mft_propagate.output.flows import FlowsFolder
 from mft_propagate.composite.warp import occlusion_alpha, warp_forward, warp_stmap
 from mft_propagate.output.stmap import compute_stmap, stmap_to_pixels
 from mft_propagate.splat import visibility

@@ -1,4 +1,4 @@
-"""`mft-propagate info` (mft_propagate/commands/info.py)."""
+"""`mft-propagate info` (mft_propagate/commands/info.py, output/info.py)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -42,9 +42,9 @@ def test_bad_files_are_one_sentence_and_exit_2(tmp_path: Path, flow_frame: FlowF
     garbage.write_bytes(b"\x00" * 100)
     for path, message in [
         (tmp_path / "missing.exr", "does not exist"),
-        (png, "is a png file, not OpenEXR"),
-        (cut, "is damaged"),
-        (garbage, "is not an image file"),
+        (png, "is not an OpenEXR file"),
+        (cut, "is damaged: it ends"),
+        (garbage, "is not an OpenEXR file"),
     ]:
         assert main(["info", str(path)]) == 2
         err = capsys.readouterr().err

@@ -6,8 +6,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import UsageError
-from ..output.exr import PREFIX, first_difference, frame_path, read_frame, read_header
-from ..output.frame import FlowFrame
+from .exr import PREFIX, first_difference, frame_path, read_frame, read_header
+from .frame import FlowFrame
 
 _NAME = re.compile(r"^(?P<name>[^.].*)\.(?P<frame>\d+)\.exr$")
 

@@ -1,11 +1,12 @@
 """Synthetic shots with exactly known motion and occlusion, written as real flow EXRs
-(helpers shared by the compositing tests; fixtures are in conftest.py)."""
+and the fixtures made of them (imported by the conftest of tests/composite and tests/commands)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from mft_propagate.output.exr import frame_path, write_frame
@@ -100,3 +101,16 @@ def write_paint_exr(path: Path, rgba: torch.Tensor) -> Path:
     assert out.open(str(path), spec) and out.write_image(pixels)
     out.close()
     return path
+
+
+@pytest.fixture
+def shot() -> Shot:
+    return Shot()
+
+
+@pytest.fixture
+def shot_flows(tmp_path, shot) -> Path:
+    """The synthetic shot's exact flows as an EXR folder."""
+    folder = tmp_path / "flows"
+    write_flows(folder, [shot.result(t) for t in range(shot.n_frames)])
+    return folder
