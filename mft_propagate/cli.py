@@ -3,28 +3,22 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib
+import difflib
 import os
 import signal
 import sys
 import threading
+from pathlib import Path
 from typing import Iterator
 
 from . import __version__
+from .commands import bench, evaluate, farm, info, track, warp, weights
 from .errors import UsageError
 
-# Each module defines `register(subparsers)`, adding its subcommand(s) with
-# `set_defaults(run=callable(args) -> int)`. Modules import their heavy dependencies inside
-# the run function so that `--help` stays fast.
-COMMAND_MODULES = (
-    "mft_propagate.commands.track",
-    "mft_propagate.commands.info",
-    "mft_propagate.commands.weights",
-    "mft_propagate.commands.warp",
-    "mft_propagate.commands.evaluate",
-    "mft_propagate.commands.bench",
-    "mft_propagate.commands.farm",
-)
+# The commands, in the order `--help` lists them. Each module defines `register(subparsers)`,
+# adding its subcommand(s) with `set_defaults(run=callable(args) -> int)`, and imports its
+# heavy dependencies inside the run function so that `--help` stays fast.
+COMMANDS = (track, info, weights, warp, evaluate, bench, farm)
 DEFAULT_COMMAND = "track"
 
 
@@ -37,6 +31,12 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The `mft-propagate` parser with every command of COMMANDS."""
+    return _build()[0]
+
+
+def _build() -> tuple[argparse.ArgumentParser, list[str]]:
+    """The parser and the names of its subcommands."""
     parser = _Parser(
         prog="mft-propagate",
         description="Track every pixel of a reference frame through a shot (MFT) and write per-frame OpenEXR flows. "
@@ -44,10 +44,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"mft-propagate {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
-        if importlib.util.find_spec(name) is not None:
-            importlib.import_module(name).register(subparsers)
-    return parser
+    for command in COMMANDS:
+        command.register(subparsers)
+    return parser, list(subparsers.choices)
+
+
+def _with_command(argv: list[str], commands: list[str]) -> list[str]:
+    """argv with the default command put first where it names none (`mft-propagate shot.mp4
+    ...`); UsageError for a word that is close to a command and is no file (`mft-propagate
+    wrap flows/`), which would otherwise be tracked as a source that does not exist."""
+    if not argv or argv[0].startswith("-") or argv[0] in commands:
+        return argv
+    close = difflib.get_close_matches(argv[0], commands, n=1)
+    if close and not Path(argv[0]).exists():
+        raise UsageError(f"unknown command '{argv[0]}' (did you mean {close[0]}?); the commands are: {', '.join(commands)}.")
+    return [DEFAULT_COMMAND, *argv]
 
 
 class Terminated(KeyboardInterrupt):
@@ -74,13 +85,10 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = build_parser()
-    commands = set(parser._subparsers._group_actions[0].choices)  # the registered subcommand names
-    if argv and argv[0] not in commands and not argv[0].startswith("-"):
-        argv.insert(0, DEFAULT_COMMAND)
+    parser, commands = _build()
     with _sigterm_as_interrupt():
         try:
-            args = parser.parse_args(argv)  # inside: option types raise UsageError too
+            args = parser.parse_args(_with_command(argv, commands))  # inside: option types raise UsageError too
             if args.command is None:
                 parser.print_help()
                 return 2
