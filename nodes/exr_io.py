@@ -69,7 +69,7 @@ class MFTWriteFlows:
             else:
                 frame = FlowFrame.from_result(result, info)
             write_frame(path, frame)
-            progress.step()
+            progress(index + 1, len(paths))
         return (str(out),)
 
 
@@ -106,7 +106,7 @@ class MFTReadFlows:
             frame = sequence.read(number)
             flow[index], occlusion[index], sigma[index] = frame.result.flow, frame.result.occlusion, frame.result.sigma
             stmap[index], stmap_alpha[index] = frame.stmap, frame.stmap_alpha
-            progress.step()
+            progress(index + 1, n)
         flows = FlowSequence(
             flow=flow,
             occlusion=occlusion,

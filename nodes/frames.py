@@ -54,6 +54,6 @@ class MFTLoadFrames:
         images = torch.empty(len(indices), source.height, source.width, 3, dtype=torch.float32)
         for slot, index in enumerate(indices):
             images[slot] = torch.from_numpy(source[index]).float() / 255.0
-            progress.step()
+            progress(slot + 1, len(indices))
         fps = float(source.fps) if getattr(source, "fps", None) else 0.0
         return (images, int(numbers[indices[0]]), fps)

@@ -3,14 +3,15 @@ from __future__ import annotations
 
 
 class Progress:
-    """Counts steps of a long node run.
+    """The `progress(done, total)` callback of a long node run, as the library's long jobs take it.
 
-    Inside ComfyUI each step advances `comfy.utils.ProgressBar` (the bar on the node) and
+    Inside ComfyUI each report advances `comfy.utils.ProgressBar` (the bar on the node) and
     honours the user's Cancel (`comfy.model_management.throw_exception_if_processing_interrupted`);
-    outside ComfyUI (tests, scripts) it does nothing.
+    outside ComfyUI (tests, scripts) it does nothing. `total` is the bar's length.
     """
 
     def __init__(self, total: int):
+        self._done = 0
         try:
             from comfy.utils import ProgressBar
         except ImportError:
@@ -24,9 +25,10 @@ class Progress:
         else:
             self._check = throw_exception_if_processing_interrupted
 
-    def step(self) -> None:
-        """One step done; raises ComfyUI's interruption if the user cancelled."""
+    def __call__(self, done: int, total: int) -> None:
+        """`done` of `total` steps done; raises ComfyUI's interruption if the user cancelled."""
         if self._check is not None:
             self._check()
         if self._bar is not None:
-            self._bar.update(1)
+            self._bar.update(done - self._done)  # ComfyUI's bar counts increments
+        self._done = done

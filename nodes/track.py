@@ -74,9 +74,9 @@ class MFTTrack:
         occlusion = torch.zeros(n, 1, height, width)
         sigma = torch.zeros(n, 1, height, width)
         progress = Progress(n)
-        for index, result in tracker.track(frames, reference=reference):
+        for done, (index, result) in enumerate(tracker.track(frames, reference=reference), start=1):
             flow[index], occlusion[index], sigma[index] = result.flow.cpu(), result.occlusion.cpu(), result.sigma.cpu()
-            progress.step()
+            progress(done, n)
         flows = FlowSequence(
             flow=flow,
             occlusion=occlusion,

@@ -75,5 +75,5 @@ class MFTWarp:
             straight = unpremultiply(warped)
             colour[index] = straight[:3].permute(1, 2, 0).clamp(0.0, 1.0)
             alpha[index] = straight[3].clamp(0.0, 1.0)
-            progress.step()
+            progress(index + 1, n)
         return (colour, alpha)

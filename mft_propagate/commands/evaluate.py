@@ -160,8 +160,8 @@ def run(args: argparse.Namespace) -> int:
         rows += runner.ensemble_rows(
             ensembles, _names(args.ensemble_strategies, "--ensemble-strategies"), options, args.occluded_above, args.quality
         )
-    with FrameProgress("eval", unit="run", total=count * len(rows)) as progress:
-        results = runner.run_rows(rows, videos, args.query_mode, progress=lambda label: progress.step(label=label))
+    with FrameProgress("eval", unit="run") as progress:
+        results = runner.run_rows(rows, videos, args.query_mode, progress=progress, n_videos=count)
     print(table.format_table(results, title, args.visibility))
     settings = {"dataset": dataset, "title": title, "query_mode": args.query_mode}
     if args.csv:

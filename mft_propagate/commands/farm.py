@@ -66,12 +66,12 @@ def run_pairs(args: argparse.Namespace) -> int:
     total = len(target_frames(config, config.frames))
     if args.workers is None and args.scheduler is None:
         with FrameProgress("pairs", total=total) as progress:
-            counts = compute_pairs(config, args.cache, config.frames, progress=progress.step)
+            counts = compute_pairs(config, args.cache, config.frames, progress=progress)
     else:
         from ..farm.distributed import compute_pairs_distributed, dask_client
 
         with dask_client(args.workers, args.scheduler) as client, FrameProgress("pairs", total=total) as progress:
-            counts = compute_pairs_distributed(config, args.cache, client, config.frames, args.chunk, progress=progress.step)
+            counts = compute_pairs_distributed(config, args.cache, client, config.frames, args.chunk, progress=progress)
     if counts.warning():
         print(f"mft-propagate: warning: {counts.warning()}", file=sys.stderr)
     print(

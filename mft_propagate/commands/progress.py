@@ -12,8 +12,7 @@ LOG_STEP_PERCENT = 5
 
 
 class FrameProgress:
-    """A `progress(done, total)` callback for the library's long jobs; `step(count)` reports
-    `count` more done of the `total` given here.
+    """The `progress(done, total)` callback every long job of the library takes.
 
     The bar appears on the first report, when the total is known, and is closed when the
     `with` block ends, also on an error, so an error sentence starts on a line of its own.
@@ -37,12 +36,6 @@ class FrameProgress:
 
             self._bar = tqdm(total=total, unit=self.unit, desc=self.desc, file=self.stream, dynamic_ncols=True)
         self._bar.update(done - self._bar.n)
-
-    def step(self, count: int = 1, label: str | None = None) -> None:
-        """`count` more done; `label` (what was just done) is shown beside the bar."""
-        if label is not None and self._bar is not None:
-            self._bar.set_postfix_str(label, refresh=False)
-        self(self.done + count, self.total or 0)
 
     def _log_line(self) -> None:
         percent = 100 * self.done // max(1, self.total)

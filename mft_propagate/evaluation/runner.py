@@ -240,20 +240,25 @@ def run_rows(
     rows: Sequence[TrackerRow],
     videos: Iterable[tuple[str, Scene | PointTrackVideo]],
     query_mode: str = "first",
-    progress: Callable[[str], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    n_videos: int | None = None,
 ) -> list[RowResult]:
     """Score every row on every video; each video is made or loaded once, for all rows.
 
-    videos: (name, video) pairs, e.g. `scene_videos(...)` or `davis_pairs(...)`;
-    progress: called with "video: row" after each run.
+    videos: (name, video) pairs, e.g. `scene_videos(...)` or `davis_pairs(...)` (made lazily,
+    so their number is given as n_videos where progress is wanted);
+    progress: progress(done, total) in runs (one row on one video) after each run.
     """
     results = [RowResult(row.base, row.strategy) for row in rows]
+    total = len(rows) * (n_videos or 0)
+    done = 0
     for name, data in videos:
         for row, result in zip(rows, results):
             if isinstance(data, Scene):
                 result.per_video[name] = evaluate_scene(row, data, query_mode)
             else:
                 result.per_video[name] = evaluate_video(row, data, query_mode)
+            done += 1
             if progress is not None:
-                progress(f"{name}: {row.label}")
+                progress(done, max(total, done))
     return results

@@ -82,12 +82,12 @@ def compute_pairs_distributed(
     frames: tuple[int, int] | None = None,
     chunk: int = 4,
     retries: int = 3,
-    progress: Callable[[int], None] | None = None,
+    progress: Callable[[int, int], None] | None = None,
 ) -> PairCounts:
     """The pairs stage of target frames frames=(A, B) (source frame numbers, inclusive; None:
     all) on the cluster behind `client`, `chunk` consecutive targets per task.
 
-    progress(n) as each task finishes, n = its number of targets. The cache's manifest is
+    progress(done, total) in target frames as each task finishes. The cache's manifest is
     checked here first, so a cache from other settings fails before any task starts.
     """
     from distributed import as_completed
@@ -101,9 +101,10 @@ def compute_pairs_distributed(
         client.submit(pair_task, config, str(Path(cache_dir).resolve()), part, retries=retries, pure=False): len(part)
         for part in chunks
     }
-    counts = PairCounts()
+    counts, done = PairCounts(), 0
     for future in as_completed(futures):
         counts.add(future.result())
+        done += futures[future]
         if progress:
-            progress(futures[future])
+            progress(done, len(targets))
     return counts

@@ -194,20 +194,20 @@ class PairStage:
             )
         return numbers.index(number)
 
-    def run(self, targets: Sequence[int], progress: Callable[[int], None] | None = None) -> PairCounts:
+    def run(self, targets: Sequence[int], progress: Callable[[int, int], None] | None = None) -> PairCounts:
         """Make sure every pair of the given target frames (source frame numbers) is stored;
-        progress(1) after each target. Returns what was computed now and what was reused."""
+        progress(done, total) after each target. Returns what was computed now and what was reused."""
         counts = PairCounts()
         for estimator in self.estimators:  # keys stay full-source indices, so no reset between calls
             estimator.counts = counts
-        for number in targets:
+        for done, number in enumerate(targets, start=1):
             t = self._index(number, "target frame")
             for estimator in self.estimators:
                 lefts = lefts_for(t, self.reference, self.deltas[estimator.backend])
                 # Decoded also when every pair is cached: only the frames' digests tell whether they still hold.
                 estimator.pairs([(left, self.frames[left]) for left in lefts], (t, self.frames[t]))
             if progress:
-                progress(1)
+                progress(done, len(targets))
         return counts
 
 
@@ -224,10 +224,10 @@ def target_frames(config: TrackConfig, frames: tuple[int, int] | None) -> list[i
 
 
 def compute_pairs(
-    config: TrackConfig, cache_dir: Path, frames: tuple[int, int] | None = None, progress: Callable[[int], None] | None = None
+    config: TrackConfig, cache_dir: Path, frames: tuple[int, int] | None = None, progress: Callable[[int, int], None] | None = None
 ) -> PairCounts:
     """The pairs stage in this process: every pair of the target frames frames=(A, B) (source
-    frame numbers, inclusive; None: all) stored in cache_dir."""
+    frame numbers, inclusive; None: all) stored in cache_dir; progress(done, total) in targets."""
     targets = target_frames(config, frames)
     return PairStage(config, cache_dir).run(targets, progress)
 

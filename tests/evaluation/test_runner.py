@@ -57,6 +57,12 @@ def _rows(scene):
     ]
 
 
+def test_progress_counts_runs_of_every_row_on_every_video(scene):
+    reports = []
+    run_rows(_rows(scene), [("a", scene), ("b", scene)], progress=lambda d, t: reports.append((d, t)), n_videos=2)
+    assert reports == [(1, 4), (2, 4), (3, 4), (4, 4)]
+
+
 def test_exact_tracker_scores_everything_and_a_shift_costs_the_small_thresholds(scene):
     exact, shifted = run_rows(_rows(scene), [("tiny", scene)])
     assert set(exact.per_video) == {"tiny"}

@@ -30,9 +30,12 @@ def _config(clip: Path, out: Path) -> TrackConfig:
 def test_two_workers_compute_the_pairs_of_the_single_run(client, clip, single_run, tmp_path, assert_same_exrs) -> None:
     assert len(client.scheduler_info()["workers"]) == 2
     done = []
-    counts = compute_pairs_distributed(_config(clip, tmp_path / "flows"), tmp_path / "cache", client, chunk=2, progress=done.append)
+    progress = lambda d, total: done.append((d, total))  # noqa: E731
+    counts = compute_pairs_distributed(_config(clip, tmp_path / "flows"), tmp_path / "cache", client, chunk=2, progress=progress)
     assert (counts.computed, counts.reused) == (TOTAL_PAIRS, 0)
-    assert sum(done) == 11 and len(done) == 6  # 11 target frames in tasks of 2
+    # 11 target frames in tasks of 2: six reports, the last one all done, whichever task ends last
+    assert len(done) == 6 and done[-1] == (11, 11) and all(total == 11 for _, total in done)
+    assert sorted(d for d, _ in done) == [d for d, _ in done]
     chain(_config(clip, tmp_path / "flows"), tmp_path / "cache")
     assert_same_exrs(single_run, tmp_path / "flows")
 
