@@ -51,11 +51,14 @@ def test_eval_on_real_texture_scenes(tmp_path, capsys, choice):
 def test_size_and_scene_set_options_make_the_configs():
     from mft_propagate.cli import build_parser
     from mft_propagate.commands.evaluate import _scene_configs
-    from mft_propagate.evaluation.scenes import EXAMPLE_CLIP, real_texture_scenes, standard_scenes
+    from mft_propagate.evaluation.scenes import EXAMPLE_CLIP
 
     parse = lambda *a: _scene_configs(build_parser().parse_args(["eval", *a]))
-    assert parse() == standard_scenes()
-    assert parse("--scene-set", "real") == parse("--scenes", "real") == real_texture_scenes()
+    described = lambda configs: [(c.seed, c.width, c.height, c.n_frames, c.texture_clip) for c in configs]  # noqa: E731
+    # the sets the README's tables are made on: five 256x256 scenes of 48 frames, fixed seeds
+    assert described(parse()) == [(seed, 256, 256, 48, None) for seed in (11, 23, 37, 41, 59)]
+    real = [(seed, 256, 256, 48, str(EXAMPLE_CLIP)) for seed in (101, 131, 151, 181, 191)]
+    assert described(parse("--scene-set", "real")) == described(parse("--scenes", "real")) == real
     hd = parse("--scenes", "real", "--size", "1280x720", "--length", "4")
     assert [(c.width, c.height, c.n_frames, c.texture_clip) for c in hd] == [(1280, 720, 4, str(EXAMPLE_CLIP))] * 5
     assert [(c.width, c.height) for c in parse("--size", "1280x720")] == [(1280, 720)] * 5

@@ -11,7 +11,7 @@ import torch
 from mft_oracle import OracleEstimator, OraclePairEstimator, decode_frame, encode_frame, oracle_pair
 from mft_propagate import MFT, PairFlow
 from mft_propagate.errors import UsageError
-from mft_propagate.tracking.mft import STRATEGIES, schedule
+from mft_propagate.tracking.mft import STRATEGIES
 
 VECTORS = sorted((Path(__file__).parents[1] / "data" / "mft_chain").glob("*.npz"))
 
@@ -33,6 +33,19 @@ def _track(vector: dict, estimator) -> dict[int, PairFlow]:
     tracker = MFT(estimator, deltas=_deltas(vector), occlusion_threshold=float(vector["occlusion_threshold"]))
     frames = _frames(int(vector["n_frames"]), int(vector["height"]), int(vector["width"]))
     return dict(tracker.track(frames, reference=int(vector["reference"])))
+
+
+def _design_lefts(t: int, reference: int, deltas: tuple[float, ...]) -> list[int]:
+    """The lefts of frame t as docs/DESIGN.md's step 1 states them, written out independently
+    of tracking.schedule: inf first (the reference), then increasing finite deltas, left = t -
+    s * delta, a left before the reference skipped, a left met again computed once."""
+    s = 1 if t > reference else -1
+    lefts: list[int] = []
+    for delta in sorted(deltas, key=lambda d: (d != math.inf, d)):
+        left = reference if delta == math.inf else t - s * int(delta)
+        if (left - reference) * s >= 0 and left not in lefts:
+            lefts.append(left)
+    return lefts
 
 
 def _assert_matches(vector: dict, results: dict[int, PairFlow]) -> None:
@@ -72,7 +85,8 @@ def test_pairs_path_matches_per_pair_path_and_batches_per_target(vector):
         assert torch.equal(result.occlusion, batched[t].occlusion)
         assert torch.equal(result.sigma, batched[t].sigma)
     n, reference = int(vector["n_frames"]), int(vector["reference"])
-    expected = [(lefts, t) for t, lefts in schedule(n, reference, _deltas(vector))[1:]]
+    order = [*range(reference + 1, n), *range(reference - 1, -1, -1)]  # docs/DESIGN.md's order
+    expected = [(_design_lefts(t, reference, _deltas(vector)), t) for t in order]
     assert batched_estimator.batches == expected
     assert batched_estimator.resets == 1
 
