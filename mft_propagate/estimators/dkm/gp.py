@@ -7,12 +7,7 @@ import torch
 from torch import nn
 
 from ...coordinates import normalised_grid
-
-
-def cosine_kernel(x: torch.Tensor, y: torch.Tensor, temperature: float, eps: float = 1e-6) -> torch.Tensor:
-    """exp((cos(x_n, y_m) - 1) / T): (B, N, D), (B, M, D) -> (B, N, M); 1 for parallel features."""
-    cos = torch.einsum("bnd,bmd->bnm", x, y) / (x.norm(dim=-1)[..., None] * y.norm(dim=-1)[:, None] + eps)
-    return ((cos - 1.0) / temperature).exp()
+from ..dense_matching.blocks import cosine_kernel
 
 
 class GP(nn.Module):

@@ -6,6 +6,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ...coordinates import normalised_grid
+from ..dense_matching.blocks import depthwise_block
 
 # Bytes a local-correlation step may gather at once; offsets are processed in chunks below it
 # so that the 15 x 15 window at stride 16 does not materialise (B, C, h, w, 225) in one piece.
@@ -39,16 +40,6 @@ def local_correlation(f_a: torch.Tensor, f_b: torch.Tensor, coords: torch.Tensor
     return torch.cat(out, dim=1) / c**0.5
 
 
-def _block(in_dim: int, out_dim: int, kernel_size: int) -> nn.Sequential:
-    """Depthwise k x k conv, BN, ReLU, pointwise 1 x 1 (indices 0..3 as in the checkpoint)."""
-    return nn.Sequential(
-        nn.Conv2d(in_dim, out_dim, kernel_size, 1, kernel_size // 2, groups=in_dim),
-        nn.BatchNorm2d(out_dim),
-        nn.ReLU(inplace=True),
-        nn.Conv2d(out_dim, out_dim, 1, 1, 0),
-    )
-
-
 class ConvRefiner(nn.Module):
     """One scale's refiner of DKMv3.
 
@@ -62,8 +53,8 @@ class ConvRefiner(nn.Module):
     def __init__(self, in_dim: int, hidden_dim: int, emb_dim: int, corr_radius: int | None = None,
                  kernel_size: int = 5, hidden_blocks: int = 8) -> None:
         super().__init__()
-        self.block1 = _block(in_dim, hidden_dim, kernel_size)
-        self.hidden_blocks = nn.Sequential(*(_block(hidden_dim, hidden_dim, kernel_size) for _ in range(hidden_blocks)))
+        self.block1 = depthwise_block(in_dim, hidden_dim, kernel_size)
+        self.hidden_blocks = nn.Sequential(*(depthwise_block(hidden_dim, hidden_dim, kernel_size) for _ in range(hidden_blocks)))
         self.out_conv = nn.Conv2d(hidden_dim, 3, 1, 1, 0)
         self.disp_emb = nn.Conv2d(2, emb_dim, 1, 1, 0)
         self.corr_radius = corr_radius

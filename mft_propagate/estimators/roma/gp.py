@@ -14,12 +14,7 @@ import torch
 from torch import nn
 
 from ...coordinates import normalised_grid
-
-
-def cosine_kernel(x: torch.Tensor, y: torch.Tensor, temperature: float, eps: float = 1e-6) -> torch.Tensor:
-    """x (B, N, D), y (B or 1, M, D) -> (B, N, M) = exp((cos(x, y) - 1) / temperature)."""
-    cos = x @ y.transpose(1, 2) / (x.norm(dim=-1)[..., None] * y.norm(dim=-1)[:, None] + eps)
-    return ((cos - 1.0) / temperature).exp()
+from ..dense_matching.blocks import cosine_kernel
 
 
 @dataclass

@@ -11,6 +11,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ...coordinates import normalised_grid
+from ..dense_matching.blocks import depthwise_block
 
 
 def local_correlation(x: torch.Tensor, y: torch.Tensor, warp: torch.Tensor, radius: int) -> torch.Tensor:
@@ -36,16 +37,6 @@ def local_correlation(x: torch.Tensor, y: torch.Tensor, warp: torch.Tensor, radi
     return torch.cat(rows, dim=-1).permute(0, 3, 1, 2)
 
 
-def _block(in_dim: int, out_dim: int, kernel_size: int) -> nn.Sequential:
-    """Depthwise k x k conv -> BatchNorm -> ReLU -> 1x1 conv."""
-    return nn.Sequential(
-        nn.Conv2d(in_dim, out_dim, kernel_size, padding=kernel_size // 2, groups=in_dim),
-        nn.BatchNorm2d(out_dim),
-        nn.ReLU(inplace=True),
-        nn.Conv2d(out_dim, out_dim, 1),
-    )
-
-
 class ConvRefiner(nn.Module):
     """(x, y (B, C, h, w), warp (B, 2, h, w) normalised, x first) -> (delta (B, 2, h, w), certainty delta (B, 1, h, w)).
 
@@ -62,8 +53,8 @@ class ConvRefiner(nn.Module):
         kernel_size: int = 5,
     ) -> None:
         super().__init__()
-        self.block1 = _block(in_dim, hidden_dim, kernel_size)
-        self.hidden_blocks = nn.Sequential(*(_block(hidden_dim, hidden_dim, kernel_size) for _ in range(hidden_blocks)))
+        self.block1 = depthwise_block(in_dim, hidden_dim, kernel_size)
+        self.hidden_blocks = nn.Sequential(*(depthwise_block(hidden_dim, hidden_dim, kernel_size) for _ in range(hidden_blocks)))
         self.out_conv = nn.Conv2d(hidden_dim, 3, 1)
         self.disp_emb = nn.Conv2d(2, displacement_dim, 1)
         self.corr_radius = corr_radius
