@@ -3,10 +3,17 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, Protocol
 
 from ..errors import UsageError
 from ..estimators.settings import parse_size
+
+
+class Subparsers(Protocol):
+    """What a command's `register(subparsers)` is given: argparse's subparsers action, of which
+    the commands use `add_parser` only (its class is private to argparse)."""
+
+    def add_parser(self, name: str, **kwargs: Any) -> argparse.ArgumentParser: ...
 
 
 # Frames smaller than this a side are too thin to track (see classical_common.working_size).

@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from ..errors import UsageError
-from .arguments import frame_size
+from .arguments import Subparsers, frame_size
 
 
 def _int_list(text: str, what: str) -> list[int]:
@@ -40,7 +40,7 @@ def _qualities(text: str) -> list[str]:
     return values
 
 
-def register(subparsers) -> None:
+def register(subparsers: Subparsers) -> None:
     parser = subparsers.add_parser(
         "bench",
         help="measure end-to-end frames/s per backend, time per stage and peak memory",

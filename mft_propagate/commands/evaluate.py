@@ -7,13 +7,13 @@ import argparse
 from pathlib import Path
 
 from ..errors import UsageError
-from .arguments import frame_size
+from .arguments import Subparsers, frame_size
 
 STANDARD = "the standard set: 5 scenes of 256x256, 48 frames"
 SCENE_SETS: tuple[str, ...] = ("standard", "real")  # see _scene_set
 
 
-def register(subparsers) -> None:
+def register(subparsers: Subparsers) -> None:
     parser = subparsers.add_parser(
         "eval",
         help="score trackers with TAP-Vid metrics on generated scenes or TAP-Vid DAVIS",

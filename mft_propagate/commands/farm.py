@@ -8,13 +8,13 @@ import time
 from pathlib import Path
 
 from ..errors import UsageError
-from .arguments import add_compression_option, path_argument
+from .arguments import Subparsers, add_compression_option, path_argument
 from .track import add_tracking_options, config_from_args
 
 TARGETS_HELP = "target frames A..B whose pairs to compute (source numbers; their earlier frames may lie outside); default all"
 
 
-def register(subparsers) -> None:
+def register(subparsers: Subparsers) -> None:
     pairs = subparsers.add_parser(
         "pairs",
         help="farm stage 1: compute the two-frame estimates of a range of target frames into a pair cache",

@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UsageError
-from .arguments import add_compression_option, path_argument
+from .arguments import Subparsers, add_compression_option, path_argument
 
 
 def parse_frame_range(text: str) -> tuple[int, int]:
@@ -77,7 +77,7 @@ def add_tracking_options(parser: argparse.ArgumentParser, frames_help: str = "tr
     )
 
 
-def register(subparsers) -> None:
+def register(subparsers: Subparsers) -> None:
     parser = subparsers.add_parser(
         "track",
         help="track every pixel of the reference frame through the shot and write one EXR per frame",

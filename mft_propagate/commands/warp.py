@@ -6,10 +6,10 @@ import sys
 import warnings
 from pathlib import Path
 
-from .arguments import path_argument
+from .arguments import Subparsers, path_argument
 
 
-def register(subparsers) -> None:
+def register(subparsers: Subparsers) -> None:
     parser = subparsers.add_parser(
         "warp",
         help="carry paint / a mask / a texture drawn on the reference frame to every frame of tracked flows",

@@ -1,5 +1,4 @@
-"""The per-frame OpenEXR files: the contract with compositors (see docs/DESIGN.md). Our own
-files are written and read with OpenEXR only (info.py describes them with it too).
+"""The per-frame OpenEXR files: the contract with compositors (see docs/DESIGN.md).
 
 Single-part scanline EXR, data window = display window = the shot's size, channels
 
