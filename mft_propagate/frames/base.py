@@ -28,7 +28,8 @@ def frame_digest(image: np.ndarray) -> bytes:
     return hashlib.blake2b(repr(image.shape).encode() + image.data, digest_size=DIGEST_BYTES).digest()
 
 
-# pipeline.py still imports the frame cache by this name; the lead moves it to lru.LRUCache.
+# Only for pipeline.py, which imports the frame cache by this name until it imports
+# lru.LRUCache itself (issue 15); then this line goes.
 FrameCache = LRUCache
 
 
