@@ -69,7 +69,7 @@ class MFTWriteFlows:
             else:
                 frame = FlowFrame.from_result(result, info)
             write_frame(path, frame)
-            progress.step()
+            progress(index + 1, len(paths))
         return (str(out),)
 
 
@@ -95,7 +95,7 @@ class MFTReadFlows:
         return ";".join(f"{p.name}:{p.stat().st_mtime_ns}" for p in sorted(path.glob("*.exr")))
 
     def read(self, folder: str):
-        from mft_propagate.composite.flows import FlowsFolder
+        from mft_propagate.output.flows import FlowsFolder
 
         sequence = FlowsFolder.open(_folder(folder))
         n, height, width = len(sequence), sequence.height, sequence.width
@@ -106,7 +106,7 @@ class MFTReadFlows:
             frame = sequence.read(number)
             flow[index], occlusion[index], sigma[index] = frame.result.flow, frame.result.occlusion, frame.result.sigma
             stmap[index], stmap_alpha[index] = frame.stmap, frame.stmap_alpha
-            progress.step()
+            progress(index + 1, n)
         flows = FlowSequence(
             flow=flow,
             occlusion=occlusion,

@@ -21,7 +21,6 @@ from typing import Any, Mapping
 
 import numpy as np
 import OpenEXR
-import OpenImageIO as oiio
 import torch
 
 from ..errors import UsageError, one_line
@@ -184,10 +183,9 @@ def first_difference(a: FrameInfo, b: FrameInfo) -> tuple[str, Any, Any] | None:
     return None
 
 
-def read_header(path: str | os.PathLike) -> tuple[FrameInfo, tuple[int, int]]:
-    """(info, (height, width)) of an output file, from its header only, after checking that
-    the file is complete. UsageError for a missing, truncated or foreign file."""
-    path = Path(path)
+def _complete_header(path: Path) -> dict[str, Any]:
+    """The header of an OpenEXR file, after checking that the file is complete (so that the
+    library never meets a truncated one). UsageError for a missing, truncated or foreign file."""
     if not path.is_file():
         raise UsageError(f"{path} does not exist; pass an .exr file written by mft-propagate.")
     try:
@@ -197,48 +195,46 @@ def read_header(path: str | os.PathLike) -> tuple[FrameInfo, tuple[int, int]]:
         raise UsageError(f"{path} is not a readable OpenEXR file; write it again with mft-propagate.") from None
     if reason is not None:
         raise UsageError(f"{path} is truncated ({reason}); write it again, e.g. with --resume.")
+    return header
+
+
+def read_header(path: str | os.PathLike) -> tuple[FrameInfo, tuple[int, int]]:
+    """(info, (height, width)) of an output file, from its header only, after checking that
+    the file is complete. UsageError for a missing, truncated or foreign file."""
+    path = Path(path)
+    header = _complete_header(path)
     low, high = header["dataWindow"]
     return frame_info(header, path), (int(high[1] - low[1] + 1), int(high[0] - low[0] + 1))
 
 
 def read_frame(path: str | os.PathLike) -> FlowFrame:
     """Read a file written by write_frame() back into a FlowFrame (float32 CPU tensors;
-    sigma = sqrt(variance)). Raises UsageError for a missing or corrupt file or one that is
-    not an mft-propagate output (missing channels or attributes)."""
+    sigma = sqrt(variance)). Raises UsageError for a missing, truncated or corrupt file or one
+    that is not an mft-propagate output (missing channels or attributes)."""
     path = Path(path)
-    if not path.is_file():
-        raise UsageError(f"{path} does not exist; pass an .exr file written by mft-propagate.")
-    # OpenImageIO rather than OpenEXR here: it reports damaged files as errors, quietly.
-    image = oiio.ImageInput.open(str(path))
-    if image is None or image.format_name() != "openexr":
-        oiio.geterror()
-        raise UsageError(f"{path} is not a readable OpenEXR file; pass an .exr file written by mft-propagate.")
+    header = _complete_header(path)
+    names = {channel.name for channel in header["channels"]}
+    # A file with none of our channels is someone else's; one lacking a layer its header lists is damaged.
+    info = frame_info(header, path) if names & set(CHANNELS) else None
+    missing = [name for layer in layer_names(info.layers if info else None) for name in LAYERS[layer] if name not in names]
+    if missing:
+        raise UsageError(f"{path} lacks the channel(s) {', '.join(missing)}; it is not an mft-propagate flow file.")
     try:
-        spec = image.spec()
-        names = list(spec.channelnames)
-        ours = [name for name in CHANNELS if name in names]
-        info = frame_info({a.name: a.value for a in spec.extra_attribs}, path) if ours else None
-        missing = [name for layer in layer_names(info.layers if info else None) for name in LAYERS[layer] if name not in names]
-        if missing:
-            raise UsageError(
-                f"{path} lacks the channel(s) {', '.join(missing)}; it is not an mft-propagate flow file."
-            )
-        pixels = image.read_image(0, 0, 0, spec.nchannels, "float")
-        if pixels is None:
-            raise UsageError(f"{path} is damaged ({one_line(image.geterror())}); write it again.")
-    finally:
-        image.close()
-    planes = torch.from_numpy(np.ascontiguousarray(np.moveaxis(pixels.reshape(spec.height, spec.width, -1), -1, 0)))
+        channels = OpenEXR.File(str(path), separate_channels=True).channels()
+    except (RuntimeError, ValueError) as exc:  # how OpenEXR reports a file it cannot decode
+        raise UsageError(f"{path} is damaged ({one_line(str(exc))}); write it again.") from None
 
-    def tensor(*channels: str) -> torch.Tensor:
-        return planes[[names.index(c) for c in channels]].float().contiguous()
+    def tensor(*names: str) -> torch.Tensor:
+        return torch.from_numpy(np.stack([channels[name].pixels for name in names]).astype(np.float32))
 
+    low, high = header["dataWindow"]
+    size = (int(high[1] - low[1] + 1), int(high[0] - low[0] + 1))
     layers = layer_names(info.layers)
     result = None
     if "flow" in layers and "occlusion" in layers:
         # Without the variance layer the precision is unknown: sigma is infinite.
-        sigma = tensor("variance.Y").clamp_min(0.0).sqrt() if "variance" in layers else torch.full((1, spec.height, spec.width), math.inf)
+        sigma = tensor("variance.Y").clamp_min(0.0).sqrt() if "variance" in layers else torch.full((1, *size), math.inf)
         result = PairFlow(flow=tensor("flow.u", "flow.v"), occlusion=tensor("occlusion.Y"), sigma=sigma)
     stmap, alpha = (tensor("stmap.R", "stmap.G"), tensor("stmap.A")) if "stmap" in layers else (None, None)
-    position_source = tensor(ENSEMBLE_CHANNEL) if ENSEMBLE_CHANNEL in names else None
-    return FlowFrame(result, stmap, alpha, info, position_source, (spec.height, spec.width))
+    position_source = tensor(ENSEMBLE_CHANNEL) if ENSEMBLE_CHANNEL in channels else None
+    return FlowFrame(result, stmap, alpha, info, position_source, size)

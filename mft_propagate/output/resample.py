@@ -6,6 +6,7 @@ import math
 import torch
 import torch.nn.functional as F
 
+from ..coordinates import outside
 from ..types import PairFlow
 
 
@@ -13,9 +14,10 @@ def to_source_resolution(result: PairFlow, height: int, width: int) -> PairFlow:
     """A result computed on a scaled grid, brought to the (height, width) source grid.
 
     Pixel centres map as x_src = (x_est + 0.5) / sx - 0.5 with sx = W_est / W (bilinear
-    resampling with align_corners=False does exactly this), so a displacement of f estimation
-    pixels is f / sx source pixels; sigma scales the same way. Positions that leave the
-    source frame get occlusion 1, as MFT does on its own grid.
+    resampling with align_corners=False, the coordinates module's convention, does exactly
+    this), so a displacement of f estimation pixels is f / sx source pixels; sigma scales the
+    same way. Positions that leave the source frame (coordinates.outside) get occlusion 1, as
+    MFT does on its own grid.
     """
     h, w = result.height, result.width
     if (h, w) == (height, width):
@@ -28,8 +30,7 @@ def to_source_resolution(result: PairFlow, height: int, width: int) -> PairFlow:
     sigma = up[3:4] / math.sqrt(sx * sy)
     x = torch.arange(width, dtype=flow.dtype, device=flow.device).view(1, width) + flow[0]
     y = torch.arange(height, dtype=flow.dtype, device=flow.device).view(height, 1) + flow[1]
-    outside = (x < 0) | (x > width - 1) | (y < 0) | (y > height - 1)
-    occlusion[0][outside] = 1.0
+    occlusion[0][outside(x, y, width, height)] = 1.0
     return PairFlow(flow.contiguous(), occlusion, sigma.contiguous())
 
 

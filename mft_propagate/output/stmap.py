@@ -9,6 +9,7 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
+from ..coordinates import pixel_grid
 from ..splat import closing, fill_holes, splat, visibility
 
 # A reference pixel stretched by more than 3x per axis (area 9) no longer covers the frame:
@@ -68,12 +69,7 @@ def reference_coordinates(
     """
     _, height, width = flow.shape
     device = flow.device
-    ys, xs = torch.meshgrid(
-        torch.arange(height, device=device, dtype=torch.float32),
-        torch.arange(width, device=device, dtype=torch.float32),
-        indexing="ij",
-    )
-    grid = torch.stack([xs, ys])
+    grid = pixel_grid(height, width, device)
     seen = visibility(occlusion, occlusion_threshold)
     j = jacobian(flow)
     det = j[0, 0] * j[1, 1] - j[0, 1] * j[1, 0]

@@ -12,8 +12,8 @@ import numpy as np
 
 from ..errors import UsageError
 from ..frames import FrameSource
-from ..frames.base import FrameCache as RecentFrames
 from ..frames.base import frame_digest
+from ..lru import LRUCache
 
 # Frames smaller than this on either side (after --scale) give optical flow nothing to work on,
 # and OpenCV's DIS fails or crashes on them.
@@ -55,7 +55,7 @@ class ScaledFrames(Sequence[np.ndarray]):
         self.source = source
         self.height, self.width = estimation_size(source, scale, working_side)
         self.decode_seconds = 0.0
-        self._frames = RecentFrames(capacity)
+        self._frames: LRUCache[int, np.ndarray] = LRUCache(capacity)
         self._digests: dict[int, bytes] = {}
         self._lock = threading.Lock()
 

@@ -9,7 +9,7 @@ import OpenImageIO as oiio
 import pytest
 import torch
 
-from mft_propagate.composite.flows import FlowsFolder
+from mft_propagate.output.flows import FlowsFolder
 from mft_propagate.errors import UsageError
 from mft_propagate.output.exr import LAYERS, frame_path, layer_names, read_frame, write_frame
 from mft_propagate.output.frame import FlowFrame

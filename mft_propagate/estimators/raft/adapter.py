@@ -1,70 +1,23 @@
 """RAFT as an MFT estimator: uint8 frames in, PairFlow out, each frame encoded once per shot."""
 from __future__ import annotations
 
-from collections import OrderedDict
 from contextlib import contextmanager
-from dataclasses import dataclass, fields
-from typing import Any, Callable, Iterator, Sequence, TypeVar
+from typing import Iterator, Sequence
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
 from ...errors import UsageError
+from ...lru import LRUCache
 from ...types import PairFlow
 from ..inputs import common_size
-from .model import ITERATIONS, RAFT, Context, RaftOutput
+from .model import RAFT, Context, RaftOutput
+from .settings import RaftSettings
 
 # The coarsest correlation level pools 64x64 padded pixels into one; smaller frames leave it
 # empty.
 MIN_PADDED_SIZE = 64
-
-V = TypeVar("V")
-
-
-@dataclass
-class RaftSettings:
-    """How the estimator runs the network.
-
-    iterations: refinement steps (MFT uses 12).
-    cache_size: frames whose encodings are kept (LRU). MFT's 32-frame window plus the
-        reference and the current frame is 34.
-    max_batch: most pairs of one target refined together.
-    batch_memory_mb: bound on the correlation pyramids of one batch, MiB (each pair's is
-        4/3 (H*W/64)**2 float32), so large frames fall back to smaller batches, down to one pair.
-    """
-
-    iterations: int = ITERATIONS
-    cache_size: int = 34
-    max_batch: int = 8
-    batch_memory_mb: int = 4096
-
-    @classmethod
-    def from_extra(cls, extra: dict[str, Any]) -> "RaftSettings":
-        """The settings named in EstimatorOptions.extra (unknown names are other backends')."""
-        settings = cls(**{f.name: extra[f.name] for f in fields(cls) if f.name in extra})
-        for f in fields(cls):
-            value = getattr(settings, f.name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise UsageError(f"the RAFT setting {f.name}={value!r} must be a whole number of at least 1.")
-        return settings
-
-
-class _LRU(OrderedDict):
-    """A bounded mapping that forgets the least recently used entry."""
-
-    def __init__(self, size: int):
-        super().__init__()
-        self.size = size
-
-    def get_or_make(self, key: int, make: Callable[[], V]) -> V:
-        if key in self:
-            self.move_to_end(key)
-            return self[key]
-        value = self[key] = make()
-        if len(self) > self.size:
-            self.popitem(last=False)
-        return value
 
 
 class Padding:
@@ -102,8 +55,8 @@ class RaftEstimator:
         self.device = device
         self.dtype = dtype
         self.settings = settings or RaftSettings()
-        self._features: _LRU = _LRU(self.settings.cache_size)
-        self._contexts: _LRU = _LRU(self.settings.cache_size)
+        self._features: LRUCache[int, torch.Tensor] = LRUCache(self.settings.cache_size)
+        self._contexts: LRUCache[int, Context] = LRUCache(self.settings.cache_size)
 
     def reset(self) -> None:
         """Forget all cached encodings (keys are only valid within one shot)."""
