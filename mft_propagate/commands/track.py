@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import UsageError
+from ..output.references import parse_references
 from .arguments import add_output_options, path_argument
 
 
@@ -46,7 +47,13 @@ def add_tracking_options(parser: argparse.ArgumentParser, frames_help: str = "tr
     parser.add_argument(
         "source", type=path_argument("the source"), help="a video file, an image sequence (shot.%%04d.exr, shot.####.png) or a folder of frames"
     )
-    parser.add_argument("--ref", type=int, default=0, metavar="N", help="reference frame number (video: 0-based); default 0")
+    parser.add_argument(
+        "--ref",
+        type=parse_references,
+        default=[0],
+        metavar="N[,M...]",
+        help="reference frame number (video: 0-based); default 0. Several, increasing (0,80): each is tracked into OUT/ref0000/, OUT/ref0080/",
+    )
     parser.add_argument("--backend", default="classical", help="classical (default, no weights), classical-wide, raft, roma, dkm, ensemble")
     parser.add_argument(
         "--quality",
@@ -104,7 +111,7 @@ def config_from_args(args: argparse.Namespace):
 
     return TrackConfig(
         source=args.source,
-        reference=args.ref,
+        reference=args.ref[0],
         out_dir=args.out,
         backend=args.backend,
         quality=args.quality,
@@ -132,6 +139,8 @@ def run(args: argparse.Namespace) -> int:
     from .progress import FrameProgress
 
     config = config_from_args(args)
+    if len(args.ref) > 1:
+        return _run_references(config, args)
     counts = None
     with FrameProgress("tracking") as progress:
         if config.resume or args.cache is not None:
@@ -154,4 +163,24 @@ def run(args: argparse.Namespace) -> int:
             f"pairs: {counts.computed} computed, {counts.reused} reused from the cache; "
             f"frames: {summary.frames_written - summary.frames_skipped} written, {summary.frames_skipped} already complete"
         )
+    return 0
+
+
+def _run_references(config, args: argparse.Namespace) -> int:
+    """Several references: each into OUT/refNNNN/, shared pairs estimated once (keyframes)."""
+    from ..farm.stages import default_cache
+    from ..keyframes import run_references
+    from .progress import FrameProgress
+
+    cache = args.cache or (default_cache(config.out_dir) if config.resume else None)
+    with FrameProgress("tracking") as progress:
+        summary = run_references(config, args.ref, progress=progress, cache_dir=cache)
+    if summary.counts.warning():
+        print(f"mft-propagate: warning: {summary.counts.warning()}", file=sys.stderr)
+    written = sum(run.frames_written for run in summary.runs)
+    print(f"wrote {written} frames for {len(summary.references)} reference frames to {config.out_dir} in {summary.elapsed:.1f} s "
+          f"({written / max(summary.elapsed, 1e-9):.2f} frames/s), backend {config.backend}")
+    for reference, run in zip(summary.references, summary.runs):
+        print(f"  reference {reference}: {run.out_dir}, mean occluded fraction {run.mean_occluded:.1%}")
+    print(f"pairs: {summary.counts.computed} estimated, {summary.counts.reused} shared between references" + (f" or reused from {cache}" if cache else ""))
     return 0

@@ -32,6 +32,7 @@ def run_track(
     config: TrackConfig,
     progress: Callable[[int, int], None] | None = None,
     estimators: EstimatorFactory | None = None,
+    frames: ScaledFrames | None = None,
 ) -> TrackSummary:
     """Track every pixel of the reference frame through the shot and write one EXR per frame.
 
@@ -39,14 +40,16 @@ def run_track(
     frame size, the settings and the weights; the output folder may not hold the source, and
     is held by one run at a time (output.folder). progress(done, total) is called after each
     written (or, with config.resume, kept) frame. estimators: builds each backend's estimator
-    for the shot's frames; default build_estimator.
+    for the shot's frames; default build_estimator. frames: the shot as the tracker works on
+    it (shot_frames of config's source, frame range and start number), to share decoded frames
+    and digests between runs (keyframes); None opens it here.
     """
     layer_names(",".join(config.layers))
-    source = open_source(config.source, frames=config.frames, start_number=config.start_number)
+    source = frames.source if frames is not None else open_source(config.source, frames=config.frames, start_number=config.start_number)
     reference = frame_index(source, config.reference, "--ref")
     spec = config.tracker_spec()
     spec.validate()
-    frames = shot_frames(source, config)
+    frames = frames if frames is not None else shot_frames(source, config)
     refuse_input_folder(config.out_dir, source.files)
     longest = frame_path(config.out_dir, source.name, max(source.frame_numbers)).name
     if len(longest.encode()) > NAME_MAX:
