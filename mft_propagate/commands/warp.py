@@ -6,6 +6,7 @@ import sys
 import warnings
 from pathlib import Path
 
+from ..errors import UsageError
 from .arguments import path_argument
 
 
@@ -18,7 +19,14 @@ def register(subparsers) -> None:
         "and, with --plate, OUT/<paint>_over.<frame>.<ext> composited over the shot.",
     )
     parser.add_argument("flows", type=Path, metavar="FLOWS_DIR", help="folder with the per-frame flow EXRs of one shot")
-    parser.add_argument("--paint", type=Path, required=True, metavar="PAINT", help="RGBA paint layer, single-channel mask, or RGB texture (with --matte); PNG, TIFF or EXR at the shot's size")
+    parser.add_argument(
+        "--paint",
+        action="append",
+        required=True,
+        metavar="[K=]PAINT",
+        help="RGBA paint layer, single-channel mask, or RGB texture (with --matte); PNG, TIFF or EXR at the shot's size. "
+        "With flows tracked from several references: K=PAINT for each painted keyframe K (repeat the option)",
+    )
     parser.add_argument("--out", type=path_argument("--out"), required=True, metavar="DIR", help="output folder for the warped frames")
     parser.add_argument("--plate", type=Path, metavar="SOURCE", help="the shot (video or image sequence): also write the edit composited over it")
     parser.add_argument("--preview", type=path_argument("--preview"), metavar="MOVIE.mp4", help="also write an H.264 preview movie")
@@ -30,6 +38,8 @@ def register(subparsers) -> None:
     parser.add_argument("--format", default="exr", choices=("exr", "png"), help="exr: premultiplied half RGBA (default); png: 16-bit straight RGBA")
     parser.add_argument("--overwrite", action="store_true", help="replace output files that exist")
     parser.add_argument("--device", default="auto", help="auto (GPU when there is one), cpu or cuda")
+    parser.add_argument("--seam", type=float, default=2.0, metavar="R", help="several keyframes: the sigma ratio at which the surer keyframe takes 90%% of a pixel (default 2; docs/compositing.md)")
+    parser.add_argument("--smoothing", type=int, default=2, metavar="H", help="several keyframes: frames on each side over which sigma is averaged before choosing (default 2)")
     parser.set_defaults(run=run)
 
 
@@ -48,11 +58,26 @@ def run(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         device=args.device,
     )
+    from ..composite.keyframes import BlendRule, KeyframeFlows, parse_paint_items, warp_keyframes
+
+    paints = parse_paint_items(args.paint)
+    keyframes = KeyframeFlows.open(args.flows)
+    if keyframes is None and isinstance(paints, dict):
+        paints = _single_reference_paint(args.flows, paints)
+    elif keyframes is not None and not isinstance(paints, dict):
+        raise UsageError(
+            f"{args.flows} holds flows from several reference frames ({', '.join(map(str, keyframes.folders))}); "
+            f"say which keyframe the paint was made on: --paint K={paints}."
+        )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", AlphaWarning)
         try:
             with FrameProgress("warp") as progress:
-                summary = warp_shot(args.flows, args.paint, args.out, plate=args.plate, preview=args.preview, options=options, progress=progress)
+                if keyframes is not None:
+                    rule = BlendRule(seam_ratio=args.seam, smoothing=args.smoothing)
+                    summary = warp_keyframes(keyframes, paints, args.out, args.plate, args.preview, options, rule, progress)
+                else:
+                    summary = warp_shot(args.flows, paints, args.out, plate=args.plate, preview=args.preview, options=options, progress=progress)
         finally:
             for warning in caught:
                 print(f"mft-propagate: warning: {warning.message}", file=sys.stderr)
@@ -66,3 +91,17 @@ def run(args: argparse.Namespace) -> int:
         print(f"  preview:   {summary.preview}")
     print(f"  paint shown per frame (relative to the reference): min {shown[0]:.2f}, median {shown[len(shown) // 2]:.2f}")
     return 0
+
+
+def _single_reference_paint(flows_dir: Path, paints: dict[int, Path]) -> Path:
+    """--paint K=PAINT for flows of one reference: fine when K is that reference."""
+    from ..composite.flows import FlowsFolder
+
+    reference = FlowsFolder.open(flows_dir).reference_frame
+    wrong = [k for k in paints if k != reference]
+    if wrong:
+        raise UsageError(
+            f"--paint {wrong[0]}=... names a keyframe that was not tracked in {flows_dir} (its reference is {reference}); "
+            f"paint on frame {reference} or track from frame {wrong[0]} too (--ref {','.join(map(str, sorted({reference, *paints})))})."
+        )
+    return paints[reference]

@@ -23,16 +23,27 @@ def image_path(out_dir: Path, name: str, frame_number: int, extension: str) -> P
     return Path(out_dir) / f"{name}.{frame_number:04d}.{extension}"
 
 
-def write_rgba(path: Path, rgba: torch.Tensor) -> None:
+def write_rgba(path: Path, rgba: torch.Tensor, layers: dict[str, torch.Tensor] | None = None) -> None:
     """Write a premultiplied (4, H, W) float RGBA: EXR as HALF premultiplied, PNG as 16-bit
-    straight alpha. The format follows the extension."""
+    straight alpha. The format follows the extension. layers: more EXR channels, name ->
+    (1, H, W) float, stored as FLOAT after RGBA (EXR only)."""
     if path.suffix.lower() == ".exr":
-        pixels = rgba.permute(1, 2, 0).contiguous().cpu().numpy().astype(np.float32)
-        _write(path, pixels, ("R", "G", "B", "A"), oiio.HALF, associated=True)
+        layers = layers or {}
+        planes = torch.cat([rgba.float(), *(layer.float().to(rgba.device) for layer in layers.values())])
+        pixels = planes.permute(1, 2, 0).contiguous().cpu().numpy().astype(np.float32)
+        _write(path, pixels, ("R", "G", "B", "A", *layers), oiio.HALF, associated=True, float_from=4)
     else:
+        if layers:
+            raise ValueError("extra layers need an EXR file")
         straight = unpremultiply(rgba).clamp(0.0, 1.0)
         pixels = (straight * 65535.0).round().to(torch.int32).permute(1, 2, 0).cpu().numpy().astype(np.uint16)
         _write(path, pixels, ("R", "G", "B", "A"), oiio.UINT16, associated=False)
+
+
+def write_layers(path: Path, layers: dict[str, torch.Tensor]) -> None:
+    """Write named (1, H, W) float layers as FLOAT channels of an EXR (beside a PNG edit)."""
+    planes = torch.cat([layer.float() for layer in layers.values()])
+    _write(path, planes.permute(1, 2, 0).contiguous().cpu().numpy(), tuple(layers), oiio.FLOAT, associated=True)
 
 
 def write_rgb(path: Path, rgb: torch.Tensor) -> None:
@@ -43,12 +54,15 @@ def write_rgb(path: Path, rgb: torch.Tensor) -> None:
         _write(path, to_uint8(rgb).cpu().numpy(), ("R", "G", "B"), oiio.UINT8, True)
 
 
-def _write(path: Path, pixels: np.ndarray, channels: tuple[str, ...], pixel_type, associated: bool) -> None:
+def _write(path: Path, pixels: np.ndarray, channels: tuple[str, ...], pixel_type, associated: bool, float_from: int | None = None) -> None:
     """Write atomically (output.atomic): a file that exists is complete; a failure is a
-    UsageError naming the file."""
+    UsageError naming the file. Channels from index `float_from` on are stored as FLOAT."""
     height, width = pixels.shape[:2]
     spec = oiio.ImageSpec(width, height, len(channels), pixel_type)
     spec.channelnames = channels
+    if float_from is not None and float_from < len(channels):
+        kinds = [pixel_type] * float_from + [oiio.FLOAT] * (len(channels) - float_from)
+        spec.channelformats = tuple(oiio.TypeDesc(kind) for kind in kinds)
     if "A" in channels:
         spec.alpha_channel = channels.index("A")
     if path.suffix.lower() == ".exr":

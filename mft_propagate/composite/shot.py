@@ -15,7 +15,7 @@ from ..output.folder import refuse_input_files, refuse_input_folder
 from ..output.stmap import stmap_to_pixels
 from .composite import over, to_uint8
 from .flows import FlowsFolder
-from .images import FORMATS, image_path, write_rgb, write_rgba
+from .images import FORMATS, image_path, write_layers, write_rgb, write_rgba
 from .paint import Paint, load_paint
 from .preview import PreviewWriter
 from .warp import occlusion_alpha, warp_forward, warp_stmap
@@ -83,16 +83,44 @@ def warp_shot(
     is written: sizes of flows, paint and plate, the flows folder's completeness and
     consistency, the options. progress(done, total) is called after each frame.
     """
+    options = checked_options(options)
+    device = resolve_device(options.device)
+    flows = FlowsFolder.open(flows_dir)
+    threshold = warp_threshold(flows.occlusion_threshold, options)
+    paint = paint_for(paint, options, flows)
+    rgba = torch.from_numpy(paint.rgba).to(device)
+
+    def carry(number: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        frame = flows.read(number)
+        if options.mode == "stmap":
+            return warp_stmap(rgba, stmap_to_pixels(frame.stmap.to(device)), frame.stmap_alpha.to(device)), {}
+        seen = occlusion_alpha(frame.result.occlusion.to(device), threshold, options.softness)
+        return warp_forward(rgba, frame.result.flow.to(device), seen), {}
+
+    shot = ShotOutputs(flows.folder, flows.frame_numbers, (flows.height, flows.width), [flows.path(n) for n in flows.frame_numbers])
+    return write_shot(shot, carry, [paint], paint.path.stem, out_dir, plate, preview, options, progress)
+
+
+def checked_options(options: WarpOptions | None) -> WarpOptions:
+    """The options (default WarpOptions()), UsageError for an unknown mode or format."""
     options = options or WarpOptions()
     if options.mode not in MODES:
         raise UsageError(f"unknown warp mode '{options.mode}'; use flow or stmap.")
     if options.format not in FORMATS:
         raise UsageError(f"unknown output format '{options.format}'; use exr or png.")
-    device = resolve_device(options.device)
-    flows = FlowsFolder.open(flows_dir)
-    threshold = flows.occlusion_threshold if options.occlusion_threshold is None else options.occlusion_threshold
+    return options
+
+
+def warp_threshold(tracked: float, options: WarpOptions) -> float:
+    """The occlusion threshold to warp with (the option, else the tracker's), checked with the softness."""
+    threshold = tracked if options.occlusion_threshold is None else options.occlusion_threshold
     if not 0.0 <= threshold <= 1.0 or (options.softness is not None and not 0.0 <= options.softness <= 1.0):
         raise UsageError("--occlusion-threshold and --softness are probabilities; give values in [0, 1].")
+    return threshold
+
+
+def paint_for(paint: Path | str | Paint, options: WarpOptions, flows: FlowsFolder) -> Paint:
+    """The paint loaded (load_paint with the options' alpha and matte), checked to have the flows' size."""
     if not isinstance(paint, Paint):
         paint = load_paint(paint, alpha=options.alpha, matte=options.matte)
     if (paint.height, paint.width) != (flows.height, flows.width):
@@ -100,49 +128,85 @@ def warp_shot(
             f"the paint {paint.path} is {paint.width}x{paint.height} but the flows in {flows.folder} are "
             f"{flows.width}x{flows.height}; paint on the reference frame at the shot's size."
         )
-    plate_frames, plate_index = _open_plate(plate, flows) if plate is not None else (None, {})
+    return paint
+
+
+@dataclass
+class ShotOutputs:
+    """What write_shot needs to know of the tracked shot: the flows folder (never written
+    to), its frame numbers, (height, width), and every flow file (never overwritten)."""
+
+    folder: Path
+    frame_numbers: list[int]
+    size: tuple[int, int]
+    flow_files: list[Path]
+
+
+# One frame's edit: (4, H, W) premultiplied RGBA and more EXR layers by name ((1, H, W) each).
+Carry = Callable[[int], "tuple[torch.Tensor, dict[str, torch.Tensor]]"]
+
+
+def write_shot(
+    shot: ShotOutputs,
+    carry: Carry,
+    paints: list[Paint],
+    stem: str,
+    out_dir: Path | str,
+    plate: Path | str | None,
+    preview: Path | str | None,
+    options: WarpOptions,
+    progress: Callable[[int, int], None] | None,
+    layers: bool = False,
+) -> WarpSummary:
+    """Write carry(n) for every frame n as OUT/<stem>.<frame>.<ext> (its extra layers in the
+    EXR; with --format png in OUT/<stem>_layers.<frame>.exr), with the plate the composites,
+    and the preview; everything about the outputs is checked before the first file is written.
+    mean_alpha is relative to the mean alpha sum of the paints."""
+    height, width = shot.size
+    plate_frames, plate_index = _open_plate(plate, shot) if plate is not None else (None, {})
     out_dir = Path(out_dir)
-    if out_dir.resolve() == flows.folder.resolve():
+    if out_dir.resolve() == shot.folder.resolve():
         raise UsageError(f"--out {out_dir} is the flows folder; write the warped frames to another folder.")
-    inputs = [paint.path, *([options.matte] if options.matte else []), *(plate_frames.files if plate_frames is not None else [])]
+    inputs = [p.path for p in paints] + ([options.matte] if options.matte else []) + (plate_frames.files if plate_frames is not None else [])
     refuse_input_folder(out_dir, inputs)
     if preview is not None:
-        refuse_input_files([preview], inputs + [flows.path(n) for n in flows.frame_numbers], "--preview")
-    stem = paint.path.stem
-    edits = [image_path(out_dir, stem, n, options.format) for n in flows.frame_numbers]
-    composites = [image_path(out_dir, f"{stem}_over", n, options.format) for n in flows.frame_numbers] if plate_frames is not None else []
-    _check_outputs(edits + composites + ([Path(preview)] if preview else []), options.overwrite)
+        refuse_input_files([preview], inputs + shot.flow_files, "--preview")
+    edits = [image_path(out_dir, stem, n, options.format) for n in shot.frame_numbers]
+    composites = [image_path(out_dir, f"{stem}_over", n, options.format) for n in shot.frame_numbers] if plate_frames is not None else []
+    # with PNG edits, carry's extra layers (`layers`: it has some) go to EXRs beside them
+    layer_files = [image_path(out_dir, f"{stem}_layers", n, "exr") for n in shot.frame_numbers] if layers and options.format == "png" else []
+    _check_outputs(edits + composites + layer_files + ([Path(preview)] if preview else []), options.overwrite)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"could not create the output folder {out_dir} ({exc.strerror or exc}); choose another --out.") from None
 
     start = time.perf_counter()
-    rgba = torch.from_numpy(paint.rgba).to(device)
-    grey = torch.full((3, flows.height, flows.width), _PREVIEW_BACKGROUND, device=device)
-    reference_alpha = max(float(rgba[3].sum()), 1e-12)
+    grey = None
+    reference_alpha = max(sum(float(p.rgba[3].sum()) for p in paints) / len(paints), 1e-12)
     mean_alpha = []
-    movie = PreviewWriter(preview, flows.width, flows.height, getattr(plate_frames, "fps", None)) if preview else None
+    movie = PreviewWriter(preview, width, height, getattr(plate_frames, "fps", None)) if preview else None
     try:
-        for done, number in enumerate(flows.frame_numbers, start=1):
-            frame = flows.read(number)
-            if options.mode == "stmap":
-                edit = warp_stmap(rgba, stmap_to_pixels(frame.stmap.to(device)), frame.stmap_alpha.to(device))
+        for done, number in enumerate(shot.frame_numbers, start=1):
+            edit, extra = carry(number)
+            if options.format == "exr":
+                write_rgba(edits[done - 1], edit, extra)
             else:
-                seen = occlusion_alpha(frame.result.occlusion.to(device), threshold, options.softness)
-                edit = warp_forward(rgba, frame.result.flow.to(device), seen)
-            write_rgba(edits[done - 1], edit)
+                write_rgba(edits[done - 1], edit)
+                if layer_files:
+                    write_layers(layer_files[done - 1], extra)
             mean_alpha.append(float(edit[3].sum()) / reference_alpha)
             if plate_frames is not None:
-                background = torch.from_numpy(plate_frames[plate_index[number]]).to(device).permute(2, 0, 1).float() / 255.0
+                background = torch.from_numpy(plate_frames[plate_index[number]]).to(edit.device).permute(2, 0, 1).float() / 255.0
                 shown = over(edit, background)
                 write_rgb(composites[done - 1], shown)
             else:
+                grey = grey if grey is not None else torch.full((3, height, width), _PREVIEW_BACKGROUND, device=edit.device)
                 shown = over(edit, grey)
             if movie is not None:
                 movie.write(to_uint8(shown).cpu().numpy())
             if progress is not None:
-                progress(done, len(flows))
+                progress(done, len(shot.frame_numbers))
     except BaseException:
         if movie is not None:
             movie.discard()
@@ -151,14 +215,15 @@ def warp_shot(
     return WarpSummary(edits, composites, written_preview, mean_alpha, time.perf_counter() - start)
 
 
-def _open_plate(plate: Path | str, flows: FlowsFolder):
+def _open_plate(plate: Path | str, flows: ShotOutputs):
     """The plate as a frame source and its index of each of the flows' frame numbers."""
     from ..frames import open_source
 
     source = open_source(Path(plate))
-    if (source.height, source.width) != (flows.height, flows.width):
+    height, width = flows.size
+    if (source.height, source.width) != (height, width):
         raise UsageError(
-            f"the plate {plate} is {source.width}x{source.height} but the flows are {flows.width}x{flows.height}; "
+            f"the plate {plate} is {source.width}x{source.height} but the flows are {width}x{height}; "
             "give the shot that was tracked, at its size."
         )
     index = {int(n): i for i, n in enumerate(source.frame_numbers)}

@@ -39,6 +39,37 @@ def occlusion_alpha(occlusion: torch.Tensor, threshold: float, softness: float |
     return ((threshold + softness - occlusion) / softness).clamp(0.0, 1.0)
 
 
+def carry_forward(values: torch.Tensor, flow: torch.Tensor, alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Reference-grid values as they appear in a frame, by splatting along the flow.
+
+    Convention:
+        - values: (C, H, W) float32 on the reference grid (e.g. premultiplied RGBA paint)
+        - flow: (2, H, W) float32, pixels, x first; reference pixel p shows at p + flow(p)
+          in the frame, pixel centres at integer coordinates
+        - alpha: (1, H, W) in [0, 1], visibility of each reference pixel in the frame
+          (see occlusion_alpha)
+    Returns (mean (C, H, W), shown (1, H, W)) on the frame's grid (same size): each target
+    pixel's visibility-weighted mean of the values landing on it (hidden pixels behind a
+    visible surface lose to it: no double cover), and the mean visibility of what lands there
+    (1 where visible reference content shows, 0 where it is hidden or the content is new;
+    soft at occlusion edges). Pin-holes left by stretching are filled from their neighbours.
+    The reference grid is ringed with one transparent (zero-valued), visible pixel that moves
+    with its neighbour, so values fade to 0 at the frame border the way bilinear lookup with
+    zero padding fades them.
+    """
+    height, width = values.shape[1:]
+    padded_values = F.pad(values.float(), (1, 1, 1, 1))
+    padded_alpha = F.pad(alpha.float(), (1, 1, 1, 1), value=1.0)
+    # The ring moves with the nearest reference pixel; its flow is relative to the padded grid.
+    padded_flow = F.pad(flow.float().unsqueeze(0), (1, 1, 1, 1), mode="replicate").squeeze(0)
+    shift = torch.tensor([-1.0, -1.0], device=flow.device).view(2, 1, 1)
+    weights = padded_alpha + _HIDDEN_WEIGHT
+    accumulated, weight_sum = splat(torch.cat([padded_values, padded_alpha]), padded_flow + shift, weights, size=(height, width))
+    accumulated, weight_sum = fill_holes(accumulated, weight_sum, min_weight=_HIDDEN_WEIGHT / 10)
+    mean = normalize(accumulated, weight_sum, min_weight=_HIDDEN_WEIGHT / 100)
+    return mean[:-1], mean[-1:]
+
+
 def warp_forward(paint: torch.Tensor, flow: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
     """The reference-frame paint as it appears in a frame, by splatting along the flow.
 
@@ -48,27 +79,12 @@ def warp_forward(paint: torch.Tensor, flow: torch.Tensor, alpha: torch.Tensor) -
           in the frame, pixel centres at integer coordinates
         - alpha: (1, H, W) in [0, 1], visibility of each reference pixel in the frame
           (see occlusion_alpha)
-    Returns (4, H, W) float32 premultiplied RGBA on the frame's grid (same size).
-
-    Each target pixel takes the visibility-weighted mean of the paint landing on it (hidden
-    pixels behind a visible surface lose to it: no double cover), times the mean visibility
-    of what lands there (soft occlusion edges); pin-holes left by stretching are filled from
-    their neighbours. The reference grid is ringed with one transparent, visible pixel that
-    moves with its neighbour, so the paint's edge at the frame border is antialiased the way
-    bilinear lookup with zero padding antialiases it.
+    Returns (4, H, W) float32 premultiplied RGBA on the frame's grid (same size): the paint
+    carried by carry_forward, times the mean visibility of what lands there (soft occlusion
+    edges); the paint's edge at the frame border is antialiased as bilinear lookup would.
     """
-    height, width = paint.shape[1:]
-    padded_paint = F.pad(paint.float(), (1, 1, 1, 1))
-    padded_alpha = F.pad(alpha.float(), (1, 1, 1, 1), value=1.0)
-    # The ring moves with the nearest reference pixel; its flow is relative to the padded grid.
-    padded_flow = F.pad(flow.float().unsqueeze(0), (1, 1, 1, 1), mode="replicate").squeeze(0)
-    shift = torch.tensor([-1.0, -1.0], device=flow.device).view(2, 1, 1)
-    values = torch.cat([padded_paint, padded_alpha])
-    weights = padded_alpha + _HIDDEN_WEIGHT
-    accumulated, weight_sum = splat(values, padded_flow + shift, weights, size=(height, width))
-    accumulated, weight_sum = fill_holes(accumulated, weight_sum, min_weight=_HIDDEN_WEIGHT / 10)
-    mean = normalize(accumulated, weight_sum, min_weight=_HIDDEN_WEIGHT / 100)
-    return mean[:4] * mean[4:5]
+    mean, shown = carry_forward(paint, flow, alpha)
+    return mean * shown
 
 
 def warp_stmap(paint: torch.Tensor, source_xy: torch.Tensor, alpha: torch.Tensor) -> torch.Tensor:
