@@ -40,6 +40,7 @@ def register(subparsers) -> None:
     parser.add_argument("--device", default="auto", help="auto (GPU when there is one), cpu or cuda")
     parser.add_argument("--seam", type=float, default=2.0, metavar="R", help="several keyframes: the sigma ratio at which the surer keyframe takes 90%% of a pixel (default 2; docs/compositing.md)")
     parser.add_argument("--smoothing", type=int, default=2, metavar="H", help="several keyframes: frames on each side over which sigma is averaged before choosing (default 2)")
+    parser.add_argument("--reach", type=int, default=4, metavar="PX", help="several keyframes: pixels within which a keyframe's paint gives it a say in the paint (default 4)")
     parser.set_defaults(run=run)
 
 
@@ -74,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             with FrameProgress("warp") as progress:
                 if keyframes is not None:
-                    rule = BlendRule(seam_ratio=args.seam, smoothing=args.smoothing)
+                    rule = BlendRule(seam_ratio=args.seam, smoothing=args.smoothing, reach=args.reach)
                     summary = warp_keyframes(keyframes, paints, args.out, args.plate, args.preview, options, rule, progress)
                 else:
                     summary = warp_shot(args.flows, paints, args.out, plate=args.plate, preview=args.preview, options=options, progress=progress)

@@ -11,10 +11,13 @@ t + h before it is carried, h = `smoothing`). The rule (docs/compositing.md):
   seam ratio R (default 2): where one keyframe's sigma is R times another's, the surer one
   has 90 % of the weight; at equal sigma they blend half and half (the soft seam); s_0 = 0.1 px
   keeps sigma differences below a tenth of a pixel from deciding.
-- Paint: the keyframes blend their (premultiplied) paint with weights u_k = w_k a_k, a_k being
-  k's carried paint alpha there, normalised over the keyframes that have paint at the pixel.
-  Where only one keyframe painted something, that paint shows wherever its content is
-  visible, however sure another keyframe is; where several painted, the surest wins, softly.
+- Paint: the keyframes blend their (premultiplied) paint with weights u_k = w_k n_k, normalised,
+  where n_k is k's carried paint alpha dilated by `reach` pixels (the largest alpha k has within
+  that distance): "k painted something here". A stroke only one keyframe has shows wherever
+  that keyframe's content is visible, however sure another keyframe is (the others have no say
+  there); where several painted near the pixel, the surest decides, softly, including where
+  its paint ends: an edge the keyframes place a pixel or two apart is the surer one's edge,
+  not the union of both.
 - Hand-over: the weights are continuous in sigma and visibility, and sigma is smoothed over
   time on each keyframe's own grid (where the content stays put), so a choice that changes
   over the shot fades over frames instead of flickering.
@@ -27,6 +30,7 @@ from pathlib import Path
 from typing import Callable
 
 import torch
+import torch.nn.functional as F
 
 from ..device import resolve_device
 from ..errors import UsageError
@@ -49,10 +53,13 @@ class BlendRule:
     seam_ratio: R > 1, the sigma ratio at which the surer keyframe has 90 % of the weight
         (smaller: harder seams; larger: wider blends).
     smoothing: h >= 0, the frames on each side over which log sigma is averaged (0: none).
+    reach: pixels within which a keyframe's paint gives it a say in the paint (above a
+        misregistration of the same stroke between keyframes, below the gap between strokes).
     """
 
     seam_ratio: float = 2.0
     smoothing: int = 2
+    reach: int = 4
 
     @property
     def exponent(self) -> float:
@@ -82,21 +89,23 @@ def _normalised(log_weights: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def blend_keyframes(
-    edits: torch.Tensor, log_weights: torch.Tensor, numbers: list[int]
+    edits: torch.Tensor, log_weights: torch.Tensor, numbers: list[int], reach: int = 4
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The keyframes' carried paints combined by the rule.
 
     edits: (K, 4, H, W) premultiplied RGBA, each keyframe's paint in this frame; log_weights:
-    (K, 1, H, W) from keyframe_weights; numbers: the keyframes' frame numbers.
+    (K, 1, H, W) from keyframe_weights; numbers: the keyframes' frame numbers; reach: pixels
+    (see BlendRule).
     Returns (edit (4, H, W) premultiplied RGBA, keyframe (1, H, W) float32: the frame number of
-    the keyframe with the largest share where its paint shows, else of the chosen keyframe
+    the keyframe with the largest paint weight where paint shows, else of the chosen keyframe
     where some keyframe's content is visible, else -1; share (1, H, W): that keyframe's weight).
     """
-    alpha = edits[:, 3:4]
-    log_paint = log_weights + torch.where(alpha > _SHOWS, alpha.clamp_min(_SHOWS).log(), torch.full_like(alpha, -math.inf))
-    paint_weights, painted = _normalised(log_paint)
+    near = F.max_pool2d(edits[:, 3:4], 2 * reach + 1, stride=1, padding=reach) if reach > 0 else edits[:, 3:4]
+    log_paint = log_weights + torch.where(near > _SHOWS, near.clamp_min(_SHOWS).log(), torch.full_like(near, -math.inf))
+    paint_weights, near_paint = _normalised(log_paint)
     choice, visible = _normalised(log_weights)
     edit = (paint_weights * edits).sum(dim=0)
+    painted = near_paint & (edit[3:4] > _SHOWS)
     weights = torch.where(painted, paint_weights, choice)
     share, index = weights.max(dim=0)
     labels = torch.tensor(numbers, dtype=torch.float32, device=edits.device)[index]
@@ -208,8 +217,8 @@ def warp_keyframes(
     """
     options = checked_options(options)
     rule = rule or BlendRule()
-    if not rule.seam_ratio > 1.0 or rule.smoothing < 0:
-        raise UsageError(f"--seam {rule.seam_ratio} must be above 1 and --smoothing {rule.smoothing} 0 or more frames.")
+    if not rule.seam_ratio > 1.0 or rule.smoothing < 0 or rule.reach < 0:
+        raise UsageError(f"--seam {rule.seam_ratio} must be above 1, --smoothing {rule.smoothing} and --reach {rule.reach} 0 or more.")
     untracked = [k for k in paints if k not in flows.folders]
     if untracked:
         raise UsageError(
@@ -242,7 +251,7 @@ def warp_keyframes(
                 log_sigma.append(mean[4:5])
             coverage.append(shown)
         log_weights = keyframe_weights(torch.stack(coverage), torch.stack(log_sigma), exponent)
-        edit, keyframe, share = blend_keyframes(torch.stack(edits), log_weights, numbers)
+        edit, keyframe, share = blend_keyframes(torch.stack(edits), log_weights, numbers, rule.reach)
         return edit, {"keyframe.Y": keyframe, "keyframe.weight": share}
 
     return write_shot(flows.outputs(), carry, [layers[k] for k in numbers], "keyframes", out_dir, plate, preview, options, progress, layers=True)

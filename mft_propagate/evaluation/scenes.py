@@ -47,7 +47,9 @@ class SceneConfig:
     sprite_spin: the fastest sprite rotation, degrees per frame; sprite_zoom: relative
     amplitude of each sprite's scale change (spin, zoom, camera and deformation all 0 = pure
     translations); texture_clip: path of a video whose frames texture the layers instead of
-    procedural textures (None = procedural).
+    procedural textures (None = procedural); pan: a steady camera pan to the right on top of
+    the camera motion, in frame widths over the whole shot (1 = the reference frame's
+    background has left the frame by the end, and new background has come in).
     """
 
     height: int = 256
@@ -65,6 +67,7 @@ class SceneConfig:
     sprite_spin: float = 1.0
     sprite_zoom: float = 0.08
     texture_clip: str | None = None
+    pan: float = 0.0
 
 
 @dataclass
@@ -143,6 +146,30 @@ def generate_scene(config: SceneConfig) -> Scene:
     positions[config.reference] = np.stack([xs, ys]).astype(np.float32)
     visible[config.reference] = True
     return Scene(config, frames, positions, visible, owner.astype(np.int8))
+
+
+def paint_truth(config: SceneConfig, cell: float = 16.0, radius: float = 5.0) -> np.ndarray:
+    """(T, H, W) float32 alpha in [0, 1] of a paint made on the layers themselves: discs of
+    `radius` pixels on a grid of `cell` pixels in each layer's own (texture) coordinates,
+    shifted per layer, antialiased over 1 px. Each frame shows the discs of the frontmost
+    layer at each pixel, so painting keyframe k means painting paint_truth(config)[k], and
+    any frame's exact answer is its own slice, also where no keyframe saw that content."""
+    layers = _layers(config)
+    h, w = config.height, config.width
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
+    truth = np.zeros((config.n_frames, h, w), np.float32)
+    for t in range(config.n_frames):
+        owner = _owner(layers, t, xs, ys)
+        for k, layer in enumerate(layers):
+            mine = owner == k
+            if not mine.any():
+                continue
+            u, v = layer.to_canonical(t, xs[mine], ys[mine])
+            offset = 0.37 * cell * k  # each layer's discs on its own grid
+            du = np.mod(u + offset, cell) - cell / 2
+            dv = np.mod(v + offset, cell) - cell / 2
+            truth[t][mine] = np.clip(radius + 0.5 - np.hypot(du, dv), 0.0, 1.0)
+    return truth
 
 
 def _layers(config: SceneConfig) -> list:
@@ -335,7 +362,9 @@ class _Background:
     def __init__(self, rng: np.random.Generator, config: SceneConfig, textures):
         h, w = config.height, config.width
         margin = int(np.ceil(0.4 * max(h, w)))
-        self.texture = textures.background(rng, h + 2 * margin, w + 2 * margin)
+        self.pan = config.pan * w / max(1, config.n_frames - 1)  # pixels per frame
+        margin_x = margin + int(np.ceil(config.pan * w))
+        self.texture = textures.background(rng, h + 2 * margin, w + 2 * margin_x)
         self.gain = _wave(rng, config.n_frames, config.brightness)
         c = config.camera
         self.tx, self.ty = (_wave(rng, config.n_frames, c * 0.08 * s) for s in (w, h))
@@ -343,13 +372,13 @@ class _Background:
         self.zoom = _wave(rng, config.n_frames, c * 0.06)
         self.px, self.py = (_wave(rng, config.n_frames, c * 0.1 / max(h, w)) for _ in range(2))
         self.image_centre = np.array([(w - 1) / 2, (h - 1) / 2])
-        self.texture_centre = self.image_centre + margin
+        self.texture_centre = self.image_centre + np.array([margin_x, margin])
 
     def homography(self, t: int) -> np.ndarray:
         """(3, 3): texture coordinates -> image coordinates in frame t."""
         s, a = 1.0 + self.zoom(t), self.angle(t)
         motion = np.array(
-            [[s * np.cos(a), -s * np.sin(a), self.tx(t)], [s * np.sin(a), s * np.cos(a), self.ty(t)], [self.px(t), self.py(t), 1.0]]
+            [[s * np.cos(a), -s * np.sin(a), self.tx(t) - self.pan * t], [s * np.sin(a), s * np.cos(a), self.ty(t)], [self.px(t), self.py(t), 1.0]]
         )
         to_image = np.array([[1, 0, self.image_centre[0]], [0, 1, self.image_centre[1]], [0, 0, 1.0]])
         from_texture = np.array([[1, 0, -self.texture_centre[0]], [0, 1, -self.texture_centre[1]], [0, 0, 1.0]])
