@@ -246,9 +246,14 @@ def warp_keyframes(
                 log_sigma.append(warp_stmap(smoothed, source_xy, torch.ones_like(shown)))
             else:
                 seen = occlusion_alpha(frame.result.occlusion.to(device), thresholds[k], options.softness)
-                mean, shown = carry_forward(torch.cat([rgba[k], smoothed]), frame.result.flow.to(device), seen)
+                # The last channel is 1 on the reference grid and 0 on the transparent ring
+                # carry_forward puts around it: the share of what lands that is real content.
+                values = torch.cat([rgba[k], smoothed, torch.ones_like(smoothed)])
+                mean, shown = carry_forward(values, frame.result.flow.to(device), seen)
                 edits.append(mean[:4] * shown)
-                log_sigma.append(mean[4:5])
+                real = mean[5:6]
+                log_sigma.append(mean[4:5] / real.clamp_min(_SHOWS))
+                shown = shown * real
             coverage.append(shown)
         log_weights = keyframe_weights(torch.stack(coverage), torch.stack(log_sigma), exponent)
         edit, keyframe, share = blend_keyframes(torch.stack(edits), log_weights, numbers, rule.reach)

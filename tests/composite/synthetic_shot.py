@@ -100,3 +100,39 @@ def write_paint_exr(path: Path, rgba: torch.Tensor) -> Path:
     assert out.open(str(path), spec) and out.write_image(pixels)
     out.close()
     return path
+
+
+@dataclass
+class Pan:
+    """A plane sliding left by `speed` pixels a frame under a still camera: content leaves the
+    frame on the left and new content comes in on the right. Exact results from any
+    reference, with sigma growing by `sigma_rate` pixels per frame away from it."""
+
+    height: int = 24
+    width: int = 48
+    n_frames: int = 9
+    speed: float = 3.0
+    sigma_rate: float = 0.25
+
+    def grid(self) -> tuple[torch.Tensor, torch.Tensor]:
+        y, x = torch.meshgrid(torch.arange(self.height, dtype=torch.float32), torch.arange(self.width, dtype=torch.float32), indexing="ij")
+        return x, y
+
+    def result(self, t: int, reference: int) -> PairFlow:
+        """The exact result reference -> t on the reference grid."""
+        x, _ = self.grid()
+        u = torch.full_like(x, -self.speed * (t - reference))
+        outside = (x + u < 0) | (x + u > self.width - 1)
+        sigma = torch.full((1, self.height, self.width), self.sigma_rate * abs(t - reference))
+        return PairFlow(torch.stack([u, torch.zeros_like(u)]), outside.float().unsqueeze(0), sigma)
+
+    def paint(self, t: int) -> torch.Tensor:
+        """(4, H, W) premultiplied: paint_field fixed on the plane, as it shows in frame t."""
+        x, y = self.grid()
+        return paint_field(x + self.speed * t, y)
+
+    def write(self, folder: Path, references: list[int]) -> Path:
+        """Flows from each reference in folder/refNNNN/ (the several-reference layout)."""
+        for r in references:
+            write_flows(folder / f"ref{r:04d}", [self.result(t, r) for t in range(self.n_frames)], reference=r, threshold=0.5)
+        return folder
