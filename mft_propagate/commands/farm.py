@@ -63,15 +63,15 @@ def run_pairs(args: argparse.Namespace) -> int:
 
     config = config_from_args(args)
     start = time.perf_counter()
-    total = len(target_frames(config, config.frames))
+    total = len(target_frames(config, config.frames, args.ref))
     if args.workers is None and args.scheduler is None:
         with FrameProgress("pairs", total=total) as progress:
-            counts = compute_pairs(config, args.cache, config.frames, progress=progress.step)
+            counts = compute_pairs(config, args.cache, config.frames, progress=progress.step, references=args.ref)
     else:
         from ..farm.distributed import compute_pairs_distributed, dask_client
 
         with dask_client(args.workers, args.scheduler) as client, FrameProgress("pairs", total=total) as progress:
-            counts = compute_pairs_distributed(config, args.cache, client, config.frames, args.chunk, progress=progress.step)
+            counts = compute_pairs_distributed(config, args.cache, client, config.frames, args.chunk, progress=progress.step, references=args.ref)
     if counts.warning():
         print(f"mft-propagate: warning: {counts.warning()}", file=sys.stderr)
     print(
@@ -86,12 +86,28 @@ def run_chain(args: argparse.Namespace) -> int:
     from .progress import FrameProgress
 
     config = config_from_args(args)
-    with FrameProgress("chaining") as progress:
-        summary = chain(config, args.cache, progress)
-    print(
-        f"wrote {summary.frames_written - summary.frames_skipped} frames to {summary.out_dir} "
-        f"({summary.frames_skipped} already complete) from the pairs in {args.cache} in {summary.elapsed:.1f} s"
-    )
+    if len(args.ref) > 1:  # each reference into OUT/refNNNN/, every one's pairs checked first
+        from dataclasses import replace
+
+        from ..farm.stages import missing_pairs, open_cache
+        from ..output.references import reference_folder
+
+        configs = [replace(config, reference=r, out_dir=reference_folder(config.out_dir, r)) for r in args.ref]
+        cache = open_cache(config, args.cache, create=False)
+        for each in configs:
+            missing = missing_pairs(each, cache)
+            if missing:
+                _, left, target = missing[0]
+                raise UsageError(f"pair {left}->{target} (reference {each.reference}) is not in the cache {args.cache}; run the pairs stage with --ref {','.join(map(str, args.ref))} first.")
+    else:
+        configs = [config]
+    for each in configs:
+        with FrameProgress("chaining") as progress:
+            summary = chain(each, args.cache, progress)
+        print(
+            f"wrote {summary.frames_written - summary.frames_skipped} frames to {summary.out_dir} "
+            f"({summary.frames_skipped} already complete) from the pairs in {args.cache} in {summary.elapsed:.1f} s"
+        )
     return 0
 
 
@@ -126,9 +142,10 @@ def run_plan(args: argparse.Namespace) -> int:
     args.out = args.out or Path(f"{open_source(args.source, start_number=args.start_number).name}_flows")
     config = config_from_args(args)
     shot = config.frames
-    if shot is not None and not shot[0] <= config.reference <= shot[1]:
-        raise UsageError(f"--ref {config.reference} is outside --frames {args.frames}; choose a reference frame inside the shot.")
-    targets = target_frames(config, shot)
+    outside = [r for r in args.ref if shot is not None and not shot[0] <= r <= shot[1]]
+    if outside:
+        raise UsageError(f"--ref {outside[0]} is outside --frames {args.frames}; choose reference frames inside the shot.")
+    targets = target_frames(config, shot, args.ref)
     chain_options = (
         (["--frames", args.frames] if args.frames else [])
         + (["--compression", args.compression] if args.compression != "zip" else [])
@@ -136,7 +153,7 @@ def run_plan(args: argparse.Namespace) -> int:
     )
     plan = make_plan(
         config.source,
-        config.reference,
+        args.ref,
         targets,
         args.chunk,
         config.out_dir,
@@ -150,5 +167,6 @@ def run_plan(args: argparse.Namespace) -> int:
     refuse_input_files([args.json], open_source(args.source, start_number=args.start_number).files, "--json")
     text = plan.to_json_text()
     atomic_write(args.json, lambda temporary: temporary.write_text(text))
-    print(f"wrote {len(plan.tasks)} tasks ({len(plan.tasks) - 1} pair tasks and the chain task) to {args.json}")
+    chains = sum(task.kind == "chain" for task in plan.tasks)
+    print(f"wrote {len(plan.tasks)} tasks ({len(plan.tasks) - chains} pair tasks and {chains} chain task{'s' if chains > 1 else ''}) to {args.json}")
     return 0

@@ -30,15 +30,16 @@ if TYPE_CHECKING:
 _STAGES: dict[str, PairStage] = {}
 
 
-def pair_task(config: TrackConfig, cache_dir: str, targets: Sequence[int]) -> PairCounts:
-    """Runs in a worker: the pairs of `targets` (source frame numbers) into cache_dir."""
-    key = json.dumps([asdict(config), cache_dir], default=str, sort_keys=True)
+def pair_task(config: TrackConfig, cache_dir: str, targets: Sequence[int], references: Sequence[int] | None = None) -> PairCounts:
+    """Runs in a worker: the pairs of `targets` (source frame numbers) into cache_dir, for
+    config.reference or each of `references`."""
+    key = json.dumps([asdict(config), cache_dir, references], default=str, sort_keys=True)
     if key not in _STAGES:
         # A worker thread is one task's worth of CPU: without this OpenCV and torch would each
         # spread over every core, and the workers of one machine would fight over them.
         cv2.setNumThreads(1)
         torch.set_num_threads(1)
-        _STAGES[key] = PairStage(config, Path(cache_dir))
+        _STAGES[key] = PairStage(config, Path(cache_dir), references)
     return _STAGES[key].run(targets)
 
 
@@ -83,22 +84,24 @@ def compute_pairs_distributed(
     chunk: int = 4,
     retries: int = 3,
     progress: Callable[[int], None] | None = None,
+    references: Sequence[int] | None = None,
 ) -> PairCounts:
     """The pairs stage of target frames frames=(A, B) (source frame numbers, inclusive; None:
     all) on the cluster behind `client`, `chunk` consecutive targets per task.
 
-    progress(n) as each task finishes, n = its number of targets. The cache's manifest is
+    progress(n) as each task finishes, n = its number of targets. references: several
+    reference frames whose pairs to compute together (default config.reference). The cache's manifest is
     checked here first, so a cache from other settings fails before any task starts.
     """
     from distributed import as_completed
 
     if chunk < 1:
         raise UsageError(f"--chunk {chunk} is not a frame count; use 1 or more.")
-    targets = target_frames(config, frames)
+    targets = target_frames(config, frames, references)
     open_cache(config, cache_dir, create=True)
     chunks = [targets[i : i + chunk] for i in range(0, len(targets), chunk)]
     futures = {
-        client.submit(pair_task, config, str(Path(cache_dir).resolve()), part, retries=retries, pure=False): len(part)
+        client.submit(pair_task, config, str(Path(cache_dir).resolve()), part, references, retries=retries, pure=False): len(part)
         for part in chunks
     }
     counts = PairCounts()

@@ -174,10 +174,11 @@ class PairStage:
     built once, so one PairStage serves many calls (a Dask worker keeps one per settings).
     """
 
-    def __init__(self, config: TrackConfig, cache_dir: Path):
+    def __init__(self, config: TrackConfig, cache_dir: Path, references: Sequence[int] | None = None):
         self.config = config
         self.source = open_source(config.source, start_number=config.start_number)
-        self.reference = self._index(config.reference, "--ref")
+        # several references (keyframes): a target's pairs are those of every reference, each once
+        self.references = [self._index(r, "--ref") for r in (references or [config.reference])]
         self.frames = shot_frames(self.source, config)
         self.cache = PairCache.open(cache_dir, fingerprint(config, self.source), create=True)
         spec = config.tracker_spec()
@@ -203,7 +204,8 @@ class PairStage:
         for number in targets:
             t = self._index(number, "target frame")
             for estimator in self.estimators:
-                lefts = lefts_for(t, self.reference, self.deltas[estimator.backend])
+                deltas = self.deltas[estimator.backend]
+                lefts = list(dict.fromkeys(left for r in self.references if r != t for left in lefts_for(t, r, deltas)))
                 # Decoded also when every pair is cached: only the frames' digests tell whether they still hold.
                 estimator.pairs([(left, self.frames[left]) for left in lefts], (t, self.frames[t]))
             if progress:
@@ -211,25 +213,32 @@ class PairStage:
         return counts
 
 
-def target_frames(config: TrackConfig, frames: tuple[int, int] | None) -> list[int]:
+def target_frames(config: TrackConfig, frames: tuple[int, int] | None, references: Sequence[int] | None = None) -> list[int]:
     """The source frame numbers of the target frames in frames=(A, B) (inclusive; None: the
-    whole source) that need pairs: all but the reference. UsageError outside the source."""
+    whole source) that need pairs: all but the reference (with several `references`, each is a
+    target of the others, so all). UsageError outside the source."""
     numbers = open_source(config.source, start_number=config.start_number).frame_numbers
     first, last = frames if frames is not None else (numbers[0], numbers[-1])
     if first < numbers[0] or last > numbers[-1]:
         raise UsageError(
             f"--frames {first}-{last} is outside {config.source}, whose frames are {numbers[0]}-{numbers[-1]}; choose frames in that range."
         )
-    return [n for n in numbers if first <= n <= last and n != config.reference]
+    references = list(references or [config.reference])
+    return [n for n in numbers if first <= n <= last and references != [n]]
 
 
 def compute_pairs(
-    config: TrackConfig, cache_dir: Path, frames: tuple[int, int] | None = None, progress: Callable[[int], None] | None = None
+    config: TrackConfig,
+    cache_dir: Path,
+    frames: tuple[int, int] | None = None,
+    progress: Callable[[int], None] | None = None,
+    references: Sequence[int] | None = None,
 ) -> PairCounts:
     """The pairs stage in this process: every pair of the target frames frames=(A, B) (source
-    frame numbers, inclusive; None: all) stored in cache_dir."""
-    targets = target_frames(config, frames)
-    return PairStage(config, cache_dir).run(targets, progress)
+    frame numbers, inclusive; None: all) stored in cache_dir, for config.reference or for each
+    of `references` (a pair two references need is estimated once)."""
+    targets = target_frames(config, frames, references)
+    return PairStage(config, cache_dir, references).run(targets, progress)
 
 
 def missing_pairs(config: TrackConfig, cache: PairCache) -> list[tuple[str, int, int]]:
