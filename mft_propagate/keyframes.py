@@ -16,7 +16,9 @@ import threading
 from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator, Sequence
+
+import numpy as np
 
 from .estimators.registry import EstimatorOptions, build_estimator
 from .farm.pair_cache import Lookup
@@ -24,6 +26,8 @@ from .farm.stages import CachedEstimator, PairCounts, run_cached
 from .frames import open_source
 from .output.references import check_references, parse_references, reference_folder
 from .pipeline import ScaledFrames, TrackConfig, TrackSummary, run_track, shot_frames
+from .frames.base import frame_digest
+from .tracking.build import TrackerSpec, build_tracker
 from .tracking.schedule import schedule
 from .types import Estimator, PairFlow
 
@@ -32,10 +36,10 @@ from .types import Estimator, PairFlow
 DEFAULT_SHARED_BYTES = 1 << 30
 
 
-def shared_uses(config: TrackConfig, references: list[int], frame_numbers: list[int]) -> Counter:
+def shared_uses(config: TrackConfig | TrackerSpec, references: list[int], frame_numbers: list[int]) -> Counter:
     """(backend, left, target) source frame numbers -> how many of the references' runs
-    estimate that pair (each backend of the run with its own MFT gaps)."""
-    spec = config.tracker_spec()
+    estimate that pair (each backend of the run, or of the tracker spec, with its own MFT gaps)."""
+    spec = config.tracker_spec() if isinstance(config, TrackConfig) else config
     uses: Counter = Counter()
     for backend in dict.fromkeys(spec.members):
         deltas = spec.deltas(backend)
@@ -144,3 +148,56 @@ def run_references(
             summary = run_track(run_config, step, estimators=estimators, frames=frames)
         runs.append(summary)
     return KeyframeSummary(list(references), runs, counts, time.perf_counter() - start)
+
+
+class _FrameList:
+    """Frames in memory as the pair sharing sees a shot: numbered by index, digests taken once."""
+
+    def __init__(self, frames: Sequence[np.ndarray]):
+        self.frames = frames
+        self.height, self.width = frames[0].shape[:2]
+        self.source = self  # CachedEstimator reads source.frame_numbers
+        self.frame_numbers = list(range(len(frames)))
+        self._digests: dict[int, bytes] = {}
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def __getitem__(self, index: int) -> np.ndarray:
+        return self.frames[index]
+
+    def digest(self, index: int) -> bytes:
+        if index not in self._digests:
+            self._digests[index] = frame_digest(self.frames[index])
+        return self._digests[index]
+
+
+def track_references(
+    frames: Sequence[np.ndarray], references: list[int], spec: TrackerSpec, budget: int = DEFAULT_SHARED_BYTES
+) -> tuple[float, Iterator[tuple[int, int, PairFlow]]]:
+    """Track in memory from each of `references` (indices into frames, increasing, each once),
+    a pair two references need estimated once (SharedPairs). frames: (H, W, 3) uint8 RGB.
+
+    Returns (the tracker's occlusion threshold, an iterator of (reference, frame index,
+    PairFlow on the reference grid) in each reference's MFT order, reference by reference).
+    The references, the settings and the weights are checked before it returns.
+    """
+    parse_references(",".join(map(str, references)))
+    check_references(references, list(range(len(frames))))
+    listed = _FrameList(frames)
+    shared = SharedPairs(shared_uses(spec, references, listed.frame_numbers), budget)
+    built: dict[str, Estimator] = {}
+
+    def estimator(name: str, options: EstimatorOptions) -> Estimator:
+        if name not in built:
+            built[name] = build_estimator(name, options)
+        return CachedEstimator(shared, name, listed, built[name])  # type: ignore[arg-type]
+
+    tracker = build_tracker(spec, estimator)
+
+    def results() -> Iterator[tuple[int, int, PairFlow]]:
+        for reference in references:
+            for index, result in tracker.track(frames, reference=reference):
+                yield reference, index, result
+
+    return tracker.occlusion_threshold, results()

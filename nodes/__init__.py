@@ -7,6 +7,7 @@ The flows travel between nodes as the custom type "MFT_FLOWS" (a FlowSequence).
 """
 from .exr_io import MFTReadFlows, MFTWriteFlows
 from .frames import MFTLoadFrames
+from .keyframes import MFTTrackKeyframes, MFTWarpKeyframes
 from .track import MFTTrack
 from .warp import MFTWarp
 
@@ -16,6 +17,8 @@ NODE_CLASS_MAPPINGS = {
     "MFTWriteFlows": MFTWriteFlows,
     "MFTReadFlows": MFTReadFlows,
     "MFTWarp": MFTWarp,
+    "MFTTrackKeyframes": MFTTrackKeyframes,
+    "MFTWarpKeyframes": MFTWarpKeyframes,
 }
 
 NODE_DISPLAY_NAME_MAPPINGS = {
@@ -24,6 +27,8 @@ NODE_DISPLAY_NAME_MAPPINGS = {
     "MFTWriteFlows": "MFT Write Flows (EXR sequence)",
     "MFTReadFlows": "MFT Read Flows (EXR sequence)",
     "MFTWarp": "MFT Warp Paint / Mask",
+    "MFTTrackKeyframes": "MFT Track From Several Keyframes",
+    "MFTWarpKeyframes": "MFT Warp Keyframes' Paint",
 }
 
 __all__ = ["NODE_CLASS_MAPPINGS", "NODE_DISPLAY_NAME_MAPPINGS"]

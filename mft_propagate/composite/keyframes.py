@@ -158,6 +158,65 @@ class KeyframeFlows:
         return ShotOutputs(self.folder, self.first.frame_numbers, (self.first.height, self.first.width), files)
 
 
+def smoothing_window(number: int, first: int, last: int, smoothing: int) -> list[int]:
+    """The frames number - h .. number + h that lie in first..last (h = smoothing)."""
+    return [n for n in range(number - smoothing, number + smoothing + 1) if first <= n <= last]
+
+
+def log_sigma(sigma: torch.Tensor) -> torch.Tensor:
+    """log(sigma + s_0), the quantity the rule averages over time and carries; sigma in pixels."""
+    return (sigma + SIGMA_FLOOR).log()
+
+
+@dataclass
+class KeyframeView:
+    """One painted keyframe as seen from one frame.
+
+    Convention:
+        - paint: (4, H, W) premultiplied RGBA on the keyframe's grid
+        - flow: (2, H, W) pixels, x first, keyframe -> frame on the keyframe's grid;
+          occlusion: (1, H, W) in [0, 1]; threshold: the occlusion threshold to warp with
+        - log_sigma: (1, H, W) time-smoothed log(sigma + s_0) on the keyframe's grid
+        - source_xy, stmap_alpha: (2, H, W) keyframe pixel shown at each frame pixel (x first)
+          and its alpha, on the frame's grid, for mode 'stmap' (None otherwise)
+    """
+
+    paint: torch.Tensor
+    flow: torch.Tensor
+    occlusion: torch.Tensor
+    log_sigma: torch.Tensor
+    threshold: float
+    source_xy: torch.Tensor | None = None
+    stmap_alpha: torch.Tensor | None = None
+
+
+def blend_views(
+    views: list[KeyframeView], numbers: list[int], rule: BlendRule, softness: float | None = None, mode: str = "flow"
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Each keyframe's paint, coverage and sigma carried into the frame ('flow': splatted along
+    the flow; 'stmap': looked up through the STMap), combined by blend_keyframes. Returns its
+    (edit (4, H, W), keyframe (1, H, W), share (1, H, W))."""
+    edits, coverage, log_sigmas = [], [], []
+    for view in views:
+        if mode == "stmap":
+            shown = view.stmap_alpha
+            edits.append(warp_stmap(view.paint, view.source_xy, shown))
+            log_sigmas.append(warp_stmap(view.log_sigma, view.source_xy, torch.ones_like(shown)))
+        else:
+            seen = occlusion_alpha(view.occlusion, view.threshold, softness)
+            # The last channel is 1 on the reference grid and 0 on the transparent ring
+            # carry_forward puts around it: the share of what lands that is real content.
+            values = torch.cat([view.paint, view.log_sigma, torch.ones_like(view.log_sigma)])
+            mean, shown = carry_forward(values, view.flow, seen)
+            edits.append(mean[:4] * shown)
+            real = mean[5:6]
+            log_sigmas.append(mean[4:5] / real.clamp_min(_SHOWS))
+            shown = shown * real
+        coverage.append(shown)
+    log_weights = keyframe_weights(torch.stack(coverage), torch.stack(log_sigmas), rule.exponent)
+    return blend_keyframes(torch.stack(edits), log_weights, numbers, rule.reach)
+
+
 class _SmoothedFrames:
     """One keyframe's flow frames read in ascending order, each once, with log(sigma + s_0)
     averaged over the frames t - h .. t + h of the shot (at most 2h + 1 frames held)."""
@@ -171,14 +230,14 @@ class _SmoothedFrames:
     def __call__(self, number: int) -> tuple[FlowFrame, torch.Tensor]:
         """(the frame, (1, H, W) smoothed log(sigma + s_0) on the keyframe's grid)."""
         numbers = self.flows.frame_numbers
-        window = [n for n in range(number - self.smoothing, number + self.smoothing + 1) if numbers[0] <= n <= numbers[-1]]
+        window = smoothing_window(number, numbers[0], numbers[-1], self.smoothing)
         for n in list(self._frames):
             if n < window[0]:
                 del self._frames[n]
         for n in window:
             if n not in self._frames:
                 frame = self.flows.read(n)
-                self._frames[n] = (frame, (frame.result.sigma.to(self.device) + SIGMA_FLOOR).log())
+                self._frames[n] = (frame, log_sigma(frame.result.sigma.to(self.device)))
         mean = torch.stack([self._frames[n][1] for n in window]).mean(dim=0)
         return self._frames[number][0], mean
 
@@ -233,30 +292,24 @@ def warp_keyframes(
     rgba = {k: torch.from_numpy(layers[k].rgba).to(device) for k in numbers}
     thresholds = {k: warp_threshold(flows.folders[k].occlusion_threshold, options) for k in numbers}
     readers = {k: _SmoothedFrames(flows.folders[k], rule.smoothing, device) for k in numbers}
-    exponent = rule.exponent
 
     def carry(number: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-        edits, coverage, log_sigma = [], [], []
+        views = []
         for k in numbers:
             frame, smoothed = readers[k](number)
-            if options.mode == "stmap":
-                source_xy = stmap_to_pixels(frame.stmap.to(device))
-                shown = frame.stmap_alpha.to(device)
-                edits.append(warp_stmap(rgba[k], source_xy, shown))
-                log_sigma.append(warp_stmap(smoothed, source_xy, torch.ones_like(shown)))
-            else:
-                seen = occlusion_alpha(frame.result.occlusion.to(device), thresholds[k], options.softness)
-                # The last channel is 1 on the reference grid and 0 on the transparent ring
-                # carry_forward puts around it: the share of what lands that is real content.
-                values = torch.cat([rgba[k], smoothed, torch.ones_like(smoothed)])
-                mean, shown = carry_forward(values, frame.result.flow.to(device), seen)
-                edits.append(mean[:4] * shown)
-                real = mean[5:6]
-                log_sigma.append(mean[4:5] / real.clamp_min(_SHOWS))
-                shown = shown * real
-            coverage.append(shown)
-        log_weights = keyframe_weights(torch.stack(coverage), torch.stack(log_sigma), exponent)
-        edit, keyframe, share = blend_keyframes(torch.stack(edits), log_weights, numbers, rule.reach)
+            stmap = options.mode == "stmap"
+            views.append(
+                KeyframeView(
+                    rgba[k],
+                    frame.result.flow.to(device),
+                    frame.result.occlusion.to(device),
+                    smoothed,
+                    thresholds[k],
+                    stmap_to_pixels(frame.stmap.to(device)) if stmap else None,
+                    frame.stmap_alpha.to(device) if stmap else None,
+                )
+            )
+        edit, keyframe, share = blend_views(views, numbers, rule, options.softness, options.mode)
         return edit, {"keyframe.Y": keyframe, "keyframe.weight": share}
 
     return write_shot(flows.outputs(), carry, [layers[k] for k in numbers], "keyframes", out_dir, plate, preview, options, progress, layers=True)
