@@ -25,7 +25,7 @@ import numpy as np
 import OpenImageIO as oiio
 
 from mft_propagate.composite.keyframes import BlendRule, KeyframeFlows, warp_keyframes
-from mft_propagate.composite.shot import WarpOptions, warp_shot
+from mft_propagate.composite.shot import warp_shot
 from mft_propagate.evaluation.scenes import SceneConfig, paint_truth, render_frames
 from mft_propagate.keyframes import run_references
 from mft_propagate.output.references import reference_folder

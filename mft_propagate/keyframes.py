@@ -5,14 +5,17 @@ into its own folder, with the two-frame estimates that several references need c
 once per reference, into `DIR/ref0000/`, `DIR/ref0080/` (the layout `warp` recognises). A pair
 left -> target that the schedules of two references both contain (for instance every pair of
 frames after 80 with both ends at or after 80, when 0 and 80 are references) is estimated by
-the first run that needs it and kept in memory until its last user has taken it (`SharedPairs`);
-all runs read frames through one source, so frames decoded for one reference serve the next
-from its decoded-frame cache. With a pair cache folder (`--cache`, `--resume`) every pair goes
-through that cache instead, which all references share on disk.
+the first run that needs it and kept in memory until its last user has taken it (`SharedPairs`).
+All runs read frames through one source (`run_track`'s `frames`): the frames still in its
+decoded-frame cache when the next reference starts are not decoded again, and each frame's
+content digest is taken once; memory stays flat, so beyond that cache a frame is decoded once
+per reference pass. With a pair cache folder (`--cache`, `--resume`) every pair goes through
+that cache instead, which all references share on disk.
 """
 from __future__ import annotations
 
 import threading
+import time
 from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -24,9 +27,9 @@ from .estimators.registry import EstimatorOptions, build_estimator
 from .farm.pair_cache import Lookup
 from .farm.stages import CachedEstimator, PairCounts, run_cached
 from .frames import open_source
+from .frames.base import frame_digest
 from .output.references import check_references, parse_references, reference_folder
 from .pipeline import ScaledFrames, TrackConfig, TrackSummary, run_track, shot_frames
-from .frames.base import frame_digest
 from .tracking.build import TrackerSpec, build_tracker
 from .tracking.schedule import schedule
 from .types import Estimator, PairFlow
@@ -118,8 +121,6 @@ def run_references(
     resumed run); None shares them in memory (SharedPairs, up to `budget` bytes).
     progress(done, total) counts the frames of all runs together.
     """
-    import time
-
     start = time.perf_counter()
     parse_references(",".join(map(str, references)))  # the same sentences as on the command line
     source = open_source(config.source, frames=config.frames, start_number=config.start_number)

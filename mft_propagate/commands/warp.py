@@ -90,7 +90,8 @@ def run(args: argparse.Namespace) -> int:
         print(f"  composite: {summary.composites[0].parent / summary.composites[0].name.rsplit('.', 2)[0]}.####.{args.format}")
     if summary.preview:
         print(f"  preview:   {summary.preview}")
-    print(f"  paint shown per frame (relative to the reference): min {shown[0]:.2f}, median {shown[len(shown) // 2]:.2f}")
+    relative = "the reference" if keyframes is None else "the keyframes' mean paint"
+    print(f"  paint shown per frame (relative to {relative}): min {shown[0]:.2f}, median {shown[len(shown) // 2]:.2f}")
     return 0
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import OpenImageIO as oiio
 import pytest
 import torch
-from synthetic_shot import Pan, paint_field, write_flows, write_paint_exr
+from synthetic_shot import Pan, write_flows, write_paint_exr
 
 from mft_propagate.cli import main
 from mft_propagate.composite.keyframes import BlendRule, KeyframeFlows, blend_keyframes, keyframe_weights, warp_keyframes
