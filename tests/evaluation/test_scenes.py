@@ -143,3 +143,16 @@ def test_render_frames_streams_the_same_frames() -> None:
     streamed = list(render_frames(config))
     assert len(streamed) == 6
     assert np.array_equal(np.stack(streamed), generate_scene(config).frames)
+
+
+def test_a_pan_moves_the_background_a_frame_width_and_the_layer_paint_moves_with_it():
+    from mft_propagate.evaluation.scenes import paint_truth
+
+    config = SceneConfig(height=32, width=48, n_frames=5, n_layers=0, camera=0.0, pan=0.5, noise=0.0, blur=0.0, brightness=0.0)
+    scene = generate_scene(config)
+    step = 0.5 * 48 / 4  # pan * width over the shot, per frame
+    assert np.allclose(scene.flow[:, 0], -step * np.arange(5)[:, None, None], atol=1e-4)
+    assert np.allclose(scene.flow[:, 1], 0.0, atol=1e-4)
+    truth = paint_truth(config)
+    assert truth.shape == (5, 32, 48) and 0.05 < truth[0].mean() < 0.5
+    assert np.allclose(truth[2][:, : 48 - 12], truth[0][:, 12:], atol=1e-4)  # the discs are on the background
