@@ -34,6 +34,7 @@ import torch.nn.functional as F
 
 from ..device import resolve_device
 from ..errors import UsageError
+from ..output.exr import layer_names, read_header
 from ..output.frame import FlowFrame
 from ..output.references import reference_folders
 from ..output.stmap import stmap_to_pixels
@@ -242,6 +243,18 @@ class _SmoothedFrames:
         return self._frames[number][0], mean
 
 
+def _check_layers(flows: FlowsFolder, mode: str) -> None:
+    """UsageError when the files lack a layer the keyframe rule needs in this mode (--layers)."""
+    written = layer_names(read_header(flows.path(flows.frame_numbers[0]))[0].layers)
+    needed = ["variance", *(["stmap"] if mode == "stmap" else ["flow", "occlusion"])]
+    absent = [layer for layer in needed if layer not in written]
+    if absent:
+        raise UsageError(
+            f"the flows in {flows.folder} were written without the {', '.join(absent)} layer(s), which a warp over several "
+            f"keyframes needs in {mode} mode; track again with --layers {','.join(dict.fromkeys([*written, *absent]))}."
+        )
+
+
 def parse_paint_items(items: list[str]) -> dict[int, Path] | Path:
     """--paint values: one plain PATH, or K=PATH for each keyframe K (each once)."""
     keyed: dict[int, Path] = {}
@@ -288,6 +301,8 @@ def warp_keyframes(
         raise UsageError(f"no --paint given; paint on one of the keyframes of {flows.folder}: {', '.join(map(str, flows.folders))}.")
     device = resolve_device(options.device)
     numbers = sorted(paints)
+    for k in numbers:
+        _check_layers(flows.folders[k], options.mode)
     layers = {k: paint_for(paints[k], options, flows.folders[k]) for k in numbers}
     rgba = {k: torch.from_numpy(layers[k].rgba).to(device) for k in numbers}
     thresholds = {k: warp_threshold(flows.folders[k].occlusion_threshold, options) for k in numbers}

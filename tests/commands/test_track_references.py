@@ -99,3 +99,16 @@ def test_bad_reference_lists_get_one_sentence_and_write_nothing(clip, tmp_path, 
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("mft-propagate: error: ") and fragment in lines[0], lines
     assert not out.exists()
+
+
+def test_a_keyframe_warp_needs_the_variance_layer(clip, tmp_path, capsys):
+    import cv2
+
+    out = tmp_path / "flows"
+    assert main([str(clip), "--ref", "0,4", "--out", str(out), "--layers", "flow,occlusion"]) == 0
+    cv2.imwrite(str(tmp_path / "paint.png"), np.full((HEIGHT, WIDTH, 4), 255, np.uint8))
+    capsys.readouterr()
+    assert main(["warp", str(out), "--paint", f"0={tmp_path / 'paint.png'}", "--out", str(tmp_path / "w")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "without the variance layer" in err and "--layers flow,occlusion,variance" in err
+    assert not (tmp_path / "w").exists()
