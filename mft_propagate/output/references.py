@@ -20,7 +20,8 @@ _FOLDER_NAME = re.compile(r"^ref(\d{4,})$")
 def parse_references(text: str) -> list[int]:
     """'0,80' -> [0, 80]: reference frame numbers, increasing, each once (UsageError otherwise)."""
     items = [item.strip() for item in str(text).split(",")]
-    if not all(item.isdigit() for item in items):
+    # negative numbers parse: the shot says whether they are frames (--start-number is checked there)
+    if not all(re.fullmatch(r"-?\d+", item) for item in items):
         raise UsageError(f"--ref '{text}' is not a list of frame numbers; write e.g. --ref 0 or --ref 0,80.")
     numbers = [int(item) for item in items]
     repeated = sorted(n for n, count in Counter(numbers).items() if count > 1)
