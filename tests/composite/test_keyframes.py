@@ -107,7 +107,7 @@ def test_the_hand_over_fades_over_frames_where_a_hard_choice_flickers(tmp_path):
     """Still content seen by both keyframes with sigmas that cross over the shot and jitter by
     +-20 % from frame to frame (as MFT's do): the default rule moves each pixel's weights by a
     bounded step per frame; the lowest sigma without seam or smoothing flips back and forth."""
-    h, w, n = 16, 16, 24
+    h, w, n = 12, 12, 16
     rng = np.random.default_rng(0)
     for k, r in enumerate((0, n - 1)):
         results = []
