@@ -5,7 +5,6 @@ import csv
 import json
 import pickle
 
-import numpy as np
 import pytest
 
 from mft_propagate.cli import main
