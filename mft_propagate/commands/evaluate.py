@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import UsageError
+from ..extras import require
 from .arguments import parse_size
 
 STANDARD = "the standard set: 5 scenes of 256x256, 48 frames"
@@ -130,6 +131,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"{option}: folder '{path.parent}' does not exist; create it or choose another path.")
         if path is not None:
             refuse_input_files([path], inputs, option)
+    if args.plot is not None:  # before the evaluation runs, not after it
+        require("matplotlib", "plot")
     backends, strategies = _names(args.backends, "--backends"), _names(args.strategies, "--strategies")
     if args.davis is not None:
         from ..evaluation import davis

@@ -10,6 +10,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from ..errors import UsageError
+from ..extras import require
 from ..output.atomic import atomic_write
 from .runner import RowResult
 from .tapvid import NATIVE_THRESHOLDS, THRESHOLDS, metric_names, native_metric_names
@@ -94,8 +95,7 @@ def write_json(results: Sequence[RowResult], path: Path, settings: Mapping[str, 
 def plot(results: Sequence[RowResult], path: Path, title: str = "") -> None:
     """PNG: grouped bars of AJ, <delta^x_avg and OA per row (left) and the fraction of points
     within each threshold (right)."""
-    import matplotlib
-
+    matplotlib = require("matplotlib", "plot")
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 

@@ -20,6 +20,7 @@ import cv2
 import torch
 
 from ..errors import UsageError
+from ..extras import require
 from ..pipeline import TrackConfig
 from .stages import PairCounts, PairStage, open_cache, target_frames
 
@@ -47,7 +48,8 @@ def dask_client(workers: int | None = None, scheduler: str | None = None) -> Ite
     """A client of a new local cluster of `workers` processes (1 thread each, on 127.0.0.1
     only, no dashboard), or of the running scheduler at `scheduler` (e.g. tcp://host:8786).
     Closes what it started on exit. UsageError for a bad count or an unreachable scheduler."""
-    from distributed import Client, LocalCluster
+    distributed = require("distributed", "farm")
+    Client, LocalCluster = distributed.Client, distributed.LocalCluster
 
     if workers is not None and scheduler is not None:
         raise UsageError("--workers starts a local cluster and --scheduler uses a running one; pass only one of them.")
@@ -90,7 +92,7 @@ def compute_pairs_distributed(
     progress(n) as each task finishes, n = its number of targets. The cache's manifest is
     checked here first, so a cache from other settings fails before any task starts.
     """
-    from distributed import as_completed
+    as_completed = require("distributed", "farm").as_completed
 
     if chunk < 1:
         raise UsageError(f"--chunk {chunk} is not a frame count; use 1 or more.")
