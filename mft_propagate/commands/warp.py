@@ -28,6 +28,13 @@ def register(subparsers) -> None:
     parser.add_argument("--occlusion-threshold", type=float, metavar="P", help="occlusion above which the paint is hidden (default: the tracker's, from the files)")
     parser.add_argument("--softness", type=float, metavar="S", help="width of the fade from visible to hidden above the threshold (default: automatic; 0: hard)")
     parser.add_argument("--format", default="exr", choices=("exr", "png"), help="exr: premultiplied half RGBA (default); png: 16-bit straight RGBA")
+    parser.add_argument(
+        "--colorspace",
+        default="sRGB",
+        metavar="NAME",
+        help="colour space of 8/16-bit paint, video and PNG/JPEG plates and of PNG / preview outputs (an OpenColorIO name; "
+        "default sRGB); EXR outputs are scene-linear Rec.709, EXR paint and plates are read as scene-linear",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace output files that exist")
     parser.add_argument("--device", default="auto", help="auto (GPU when there is one), cpu or cuda")
     parser.set_defaults(run=run)
@@ -47,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
         format=args.format,
         overwrite=args.overwrite,
         device=args.device,
+        colorspace=args.colorspace,
     )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", AlphaWarning)

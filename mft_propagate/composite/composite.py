@@ -25,7 +25,3 @@ def unpremultiply(rgba: torch.Tensor) -> torch.Tensor:
     colour = torch.where(alpha > _ALPHA_EPS, rgba[:3] / alpha.clamp_min(_ALPHA_EPS), torch.zeros_like(rgba[:3]))
     return torch.cat([colour, alpha])
 
-
-def to_uint8(image: torch.Tensor) -> torch.Tensor:
-    """(C, H, W) float in [0, 1] -> (H, W, C) uint8, rounded, clipped."""
-    return (image.clamp(0.0, 1.0) * 255.0).round().to(torch.uint8).permute(1, 2, 0).contiguous()

@@ -1,7 +1,10 @@
 """Writing the per-frame results: RGBA edits and composites as EXR or PNG, atomically.
 
 EXR stores premultiplied (associated) alpha by its specification and PNG straight alpha by
-its; each file is written in its own format's convention so compositors read it right.
+its; each file is written in its own format's convention so compositors read it right. The
+colour given is scene-linear Rec.709 (composite.colour): EXR keeps it so (what compositors
+expect of EXR), PNG is encoded into a display colour space (sRGB by default); each file's
+header names its colour space (`oiio:ColorSpace`).
 """
 from __future__ import annotations
 
@@ -13,7 +16,8 @@ import torch
 
 from ..errors import one_line
 from ..output.atomic import atomic_write
-from .composite import to_uint8, unpremultiply
+from .colour import DISPLAY_DEFAULT, SCENE_LINEAR, from_linear
+from .composite import unpremultiply
 
 FORMATS = ("exr", "png")
 
@@ -23,34 +27,43 @@ def image_path(out_dir: Path, name: str, frame_number: int, extension: str) -> P
     return Path(out_dir) / f"{name}.{frame_number:04d}.{extension}"
 
 
-def write_rgba(path: Path, rgba: torch.Tensor) -> None:
-    """Write a premultiplied (4, H, W) float RGBA: EXR as HALF premultiplied, PNG as 16-bit
-    straight alpha. The format follows the extension."""
+def write_rgba(path: Path, rgba: torch.Tensor, colorspace: str = DISPLAY_DEFAULT) -> None:
+    """Write a premultiplied (4, H, W) float RGBA with scene-linear colour: EXR as HALF
+    premultiplied scene-linear, PNG as 16-bit straight alpha encoded in `colorspace`. The
+    format follows the extension."""
     if path.suffix.lower() == ".exr":
         pixels = rgba.permute(1, 2, 0).contiguous().cpu().numpy().astype(np.float32)
-        _write(path, pixels, ("R", "G", "B", "A"), oiio.HALF, associated=True)
+        _write(path, pixels, ("R", "G", "B", "A"), oiio.HALF, associated=True, colorspace=SCENE_LINEAR)
     else:
-        straight = unpremultiply(rgba).clamp(0.0, 1.0)
-        pixels = (straight * 65535.0).round().to(torch.int32).permute(1, 2, 0).cpu().numpy().astype(np.uint16)
-        _write(path, pixels, ("R", "G", "B", "A"), oiio.UINT16, associated=False)
+        straight = unpremultiply(rgba).permute(1, 2, 0).cpu().numpy()
+        straight[..., :3] = from_linear(straight[..., :3], colorspace)
+        pixels = np.rint(np.clip(straight, 0.0, 1.0) * 65535.0).astype(np.uint16)
+        _write(path, pixels, ("R", "G", "B", "A"), oiio.UINT16, associated=False, colorspace=colorspace)
 
 
-def write_rgb(path: Path, rgb: torch.Tensor) -> None:
-    """Write a (3, H, W) float RGB in [0, 1]: EXR as HALF, PNG as 8-bit."""
+def write_rgb(path: Path, rgb: torch.Tensor, colorspace: str = DISPLAY_DEFAULT) -> None:
+    """Write a (3, H, W) float scene-linear RGB: EXR as HALF scene-linear, PNG as 8-bit in `colorspace`."""
+    pixels = rgb.permute(1, 2, 0).contiguous().cpu().numpy().astype(np.float32)
     if path.suffix.lower() == ".exr":
-        _write(path, rgb.permute(1, 2, 0).contiguous().cpu().numpy().astype(np.float32), ("R", "G", "B"), oiio.HALF, True)
+        _write(path, pixels, ("R", "G", "B"), oiio.HALF, True, colorspace=SCENE_LINEAR)
     else:
-        _write(path, to_uint8(rgb).cpu().numpy(), ("R", "G", "B"), oiio.UINT8, True)
+        _write(path, display_uint8(pixels, colorspace), ("R", "G", "B"), oiio.UINT8, True, colorspace=colorspace)
 
 
-def _write(path: Path, pixels: np.ndarray, channels: tuple[str, ...], pixel_type, associated: bool) -> None:
+def display_uint8(rgb: np.ndarray, colorspace: str = DISPLAY_DEFAULT) -> np.ndarray:
+    """(H, W, 3) float scene-linear -> (H, W, 3) uint8 code values in `colorspace`, rounded, clipped."""
+    return np.rint(np.clip(from_linear(rgb, colorspace), 0.0, 1.0) * 255.0).astype(np.uint8)
+
+
+def _write(path: Path, pixels: np.ndarray, channels: tuple[str, ...], pixel_type, associated: bool, colorspace: str) -> None:
     """Write atomically (output.atomic): a file that exists is complete; a failure is a
-    UsageError naming the file."""
+    UsageError naming the file. `colorspace` is recorded as the file's oiio:ColorSpace."""
     height, width = pixels.shape[:2]
     spec = oiio.ImageSpec(width, height, len(channels), pixel_type)
     spec.channelnames = channels
     if "A" in channels:
         spec.alpha_channel = channels.index("A")
+    spec.attribute("oiio:ColorSpace", colorspace)
     if path.suffix.lower() == ".exr":
         spec.attribute("compression", "zip")
     if not associated:

@@ -38,11 +38,14 @@ class Paint:
         stored in the file (no colour transform), 8/16-bit files scaled to [0, 1].
     kind: 'rgba' (a paint layer with alpha), 'mask' (a single channel: white with that alpha)
         or 'texture' (RGB with a separate matte as its alpha).
+    linear: the colour is scene-linear (float files: EXR, float TIFF); otherwise it holds
+        display-referred code values (8/16-bit files), which the warp decodes (composite.colour).
     """
 
     rgba: np.ndarray
     kind: str
     path: Path
+    linear: bool = False
 
     @property
     def height(self) -> int:
@@ -76,11 +79,11 @@ def load_paint(path: Path | str, alpha: str = "auto", matte: Path | str | None =
         colour = pixels[..., _colour_channels(names, None)]
         matte_alpha = _load_matte(Path(matte), colour.shape[:2], path)
         rgba = np.concatenate([colour * matte_alpha[..., None], matte_alpha[..., None]], axis=-1)
-        return Paint(np.ascontiguousarray(rgba.transpose(2, 0, 1)), "texture", path)
+        return Paint(np.ascontiguousarray(rgba.transpose(2, 0, 1)), "texture", path, linear=scale is None)
 
     if len(names) == 1:  # a mask, whether its one channel is named Y, R or A
         rgba = np.repeat(pixels[..., 0][None], 4, axis=0)
-        return Paint(np.ascontiguousarray(rgba), "mask", path)
+        return Paint(np.ascontiguousarray(rgba), "mask", path, linear=scale is None)
     if alpha_index is None:
         raise UsageError(
             f"{path} has colour but no alpha channel, so it is unclear what of it to carry; "
@@ -96,7 +99,7 @@ def load_paint(path: Path | str, alpha: str = "auto", matte: Path | str | None =
     elif scale is not None:
         _check_premultiplied(colour, a, 1.0 / scale, path)
     rgba = np.concatenate([colour, a[..., None]], axis=-1)
-    return Paint(np.ascontiguousarray(rgba.transpose(2, 0, 1), dtype=np.float32), "rgba", path)
+    return Paint(np.ascontiguousarray(rgba.transpose(2, 0, 1), dtype=np.float32), "rgba", path, linear=scale is None)
 
 
 def _read(path: Path) -> tuple[np.ndarray, list[str], int | None, bool, float | None]:

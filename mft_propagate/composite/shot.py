@@ -7,21 +7,25 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
 import torch
 
 from ..device import resolve_device
 from ..errors import UsageError
+from ..frames import FrameSource, ImageSequence, open_source
 from ..output.folder import refuse_input_files, refuse_input_folder
 from ..output.stmap import stmap_to_pixels
-from .composite import over, to_uint8
+from .colour import DISPLAY_DEFAULT, check_colorspace, linear_paint, to_linear
+from .composite import over
 from .flows import FlowsFolder
-from .images import FORMATS, image_path, write_rgb, write_rgba
+from .images import FORMATS, display_uint8, image_path, write_rgb, write_rgba
 from .paint import Paint, load_paint
 from .preview import PreviewWriter
 from .warp import occlusion_alpha, warp_forward, warp_stmap
 
 MODES = ("flow", "stmap")
-# Without a plate the preview shows the edit over mid grey, where black and white paint both show.
+# Without a plate the preview shows the edit over mid grey (display code value 0.5), where
+# black and white paint both show.
 _PREVIEW_BACKGROUND = 0.5
 
 
@@ -41,6 +45,10 @@ class WarpOptions:
         composites over the plate follow it (HALF RGB / 8-bit RGB).
     overwrite: replace output files that exist.
     device: where the warping runs: 'auto' (a CUDA GPU when there is one), 'cpu' or 'cuda'.
+    colorspace: the colour space of display-referred inputs (8/16-bit paint, video / PNG /
+        JPEG plates) and of the PNG and movie outputs, an OpenColorIO name (composite.colour);
+        the warp itself and every EXR it writes are scene-linear Rec.709, float EXR plates
+        and paint are read as scene-linear.
     """
 
     mode: str = "flow"
@@ -51,6 +59,7 @@ class WarpOptions:
     format: str = "exr"
     overwrite: bool = False
     device: str = "auto"
+    colorspace: str = DISPLAY_DEFAULT
 
 
 @dataclass
@@ -89,6 +98,7 @@ def warp_shot(
     if options.format not in FORMATS:
         raise UsageError(f"unknown output format '{options.format}'; use exr or png.")
     device = resolve_device(options.device)
+    colorspace = check_colorspace(options.colorspace)
     flows = FlowsFolder.open(flows_dir)
     threshold = flows.occlusion_threshold if options.occlusion_threshold is None else options.occlusion_threshold
     if not 0.0 <= threshold <= 1.0 or (options.softness is not None and not 0.0 <= options.softness <= 1.0):
@@ -118,8 +128,9 @@ def warp_shot(
         raise UsageError(f"could not create the output folder {out_dir} ({exc.strerror or exc}); choose another --out.") from None
 
     start = time.perf_counter()
-    rgba = torch.from_numpy(paint.rgba).to(device)
-    grey = torch.full((3, flows.height, flows.width), _PREVIEW_BACKGROUND, device=device)
+    rgba = torch.from_numpy(paint.rgba if paint.linear else linear_paint(paint.rgba, colorspace)).to(device)
+    grey = torch.from_numpy(to_linear(np.full((flows.height, flows.width, 3), _PREVIEW_BACKGROUND, np.float32), colorspace))
+    grey = grey.permute(2, 0, 1).to(device)
     reference_alpha = max(float(rgba[3].sum()), 1e-12)
     mean_alpha = []
     movie = PreviewWriter(preview, flows.width, flows.height, getattr(plate_frames, "fps", None)) if preview else None
@@ -131,16 +142,16 @@ def warp_shot(
             else:
                 seen = occlusion_alpha(frame.result.occlusion.to(device), threshold, options.softness)
                 edit = warp_forward(rgba, frame.result.flow.to(device), seen)
-            write_rgba(edits[done - 1], edit)
+            write_rgba(edits[done - 1], edit, colorspace)
             mean_alpha.append(float(edit[3].sum()) / reference_alpha)
             if plate_frames is not None:
-                background = torch.from_numpy(plate_frames[plate_index[number]]).to(device).permute(2, 0, 1).float() / 255.0
+                background = torch.from_numpy(plate_linear(plate_frames, plate_index[number], colorspace)).to(device).permute(2, 0, 1)
                 shown = over(edit, background)
-                write_rgb(composites[done - 1], shown)
+                write_rgb(composites[done - 1], shown, colorspace)
             else:
                 shown = over(edit, grey)
             if movie is not None:
-                movie.write(to_uint8(shown).cpu().numpy())
+                movie.write(display_uint8(shown.permute(1, 2, 0).cpu().numpy(), colorspace))
             if progress is not None:
                 progress(done, len(flows))
     except BaseException:
@@ -153,8 +164,6 @@ def warp_shot(
 
 def _open_plate(plate: Path | str, flows: FlowsFolder):
     """The plate as a frame source and its index of each of the flows' frame numbers."""
-    from ..frames import open_source
-
     source = open_source(Path(plate))
     if (source.height, source.width) != (flows.height, flows.width):
         raise UsageError(
@@ -179,3 +188,12 @@ def _check_outputs(paths: list[Path], overwrite: bool) -> None:
             f"{existing[0]} already exists ({len(existing)} of the outputs do); pass --overwrite to replace them."
         )
 
+
+
+def plate_linear(plate: FrameSource, index: int, colorspace: str = DISPLAY_DEFAULT) -> np.ndarray:
+    """Frame `index` of the plate as (H, W, 3) float32 scene-linear Rec.709: a float image
+    sequence (EXR) as stored, unclipped; anything else (video, 8/16-bit images, decoded to
+    display code values) decoded from `colorspace`."""
+    if isinstance(plate, ImageSequence) and plate.is_float(index):
+        return plate.float_pixels(index)
+    return to_linear(plate[index].astype(np.float32) / 255.0, colorspace)

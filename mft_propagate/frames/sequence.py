@@ -12,7 +12,7 @@ import OpenImageIO as oiio
 from ..errors import UsageError, one_line
 from ..integrity import incompleteness
 from .base import DEFAULT_CACHE_BYTES, FrameSource, cache_capacity, select_range
-from .display import to_display_rgb
+from .display import rgb_channels, to_display_rgb
 
 IMAGE_EXTENSIONS = {".exr", ".png", ".jpg", ".jpeg", ".tif", ".tiff", ".dpx", ".cin", ".tga", ".bmp", ".hdr"}
 PRINTF = re.compile(r"%(\d*)d")
@@ -122,11 +122,9 @@ def _open(file: Path) -> oiio.ImageInput:
     return image
 
 
-def read_image(file: Path) -> np.ndarray:
-    """One sequence frame as (H, W, 3) uint8 RGB at its display-window size: data outside
-    the display window is cropped, missing data is black; float files are linear and get
-    the sRGB transfer. A truncated file is refused before its decoder sees it (libpng would
-    print its own complaints)."""
+def _read_pixels(file: Path) -> tuple[np.ndarray, oiio.ImageSpec]:
+    """(pixels (h, w, C) float32 of the data window, integer files normalised to [0, 1], spec).
+    A truncated file is refused before its decoder sees it (libpng would print its own complaints)."""
     try:
         reason = incompleteness(file)
     except OSError as exc:
@@ -141,19 +139,39 @@ def read_image(file: Path) -> np.ndarray:
             raise UsageError(f"cannot read the pixels of {file} ({one_line(image.geterror())}); it may be damaged.")
     finally:
         image.close()
-    pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
-    rgb = to_display_rgb(pixels, list(spec.channelnames), spec.format.basetype in FLOAT_TYPES)
+    return np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels), spec
+
+
+def _display_window(pixels: np.ndarray, spec: oiio.ImageSpec) -> np.ndarray:
+    """Data-window pixels (h, w, C) placed in the display window: data outside it cropped, missing data black."""
     if (spec.x, spec.y, spec.width, spec.height) == (spec.full_x, spec.full_y, spec.full_width, spec.full_height):
-        return rgb
-    canvas = np.zeros((spec.full_height, spec.full_width, 3), np.uint8)
+        return pixels
+    canvas = np.zeros((spec.full_height, spec.full_width, pixels.shape[-1]), pixels.dtype)
     x0, y0 = spec.x - spec.full_x, spec.y - spec.full_y
     sx, sy = max(0, -x0), max(0, -y0)
     dx, dy = max(0, x0), max(0, y0)
     w = min(spec.width - sx, spec.full_width - dx)
     h = min(spec.height - sy, spec.full_height - dy)
     if w > 0 and h > 0:
-        canvas[dy : dy + h, dx : dx + w] = rgb[sy : sy + h, sx : sx + w]
+        canvas[dy : dy + h, dx : dx + w] = pixels[sy : sy + h, sx : sx + w]
     return canvas
+
+
+def read_image(file: Path) -> np.ndarray:
+    """One sequence frame as (H, W, 3) uint8 RGB at its display-window size: data outside
+    the display window is cropped, missing data is black; float files are linear and get
+    the sRGB transfer."""
+    pixels, spec = _read_pixels(file)
+    rgb = to_display_rgb(pixels, list(spec.channelnames), spec.format.basetype in FLOAT_TYPES)
+    return _display_window(rgb, spec)
+
+
+def read_linear(file: Path) -> np.ndarray:
+    """One frame of a float sequence (EXR, float TIFF) as (H, W, 3) float32 as stored:
+    scene-linear, unclipped (NaN -> 0), at its display-window size; grey repeated."""
+    pixels, spec = _read_pixels(file)
+    rgb = np.nan_to_num(pixels[..., rgb_channels(list(spec.channelnames))], nan=0.0)
+    return np.ascontiguousarray(_display_window(rgb, spec))
 
 
 def _display_size(file: Path) -> tuple[int, int]:
@@ -199,6 +217,21 @@ class ImageSequence(FrameSource):
         self.name = sequence.prefix.rstrip("._- ") or self.files[0].parent.resolve().name
         self.fps = None
         self.frame_numbers = numbers
+
+    def is_float(self, index: int) -> bool:
+        """Whether frame `index` is stored as float (then scene-linear; EXR, float TIFF)."""
+        image = _open(self.files[index])
+        try:
+            return image.spec().format.basetype in FLOAT_TYPES
+        finally:
+            image.close()
+
+    def float_pixels(self, index: int) -> np.ndarray:
+        """Frame `index` as (H, W, 3) float32 as stored (read_linear), for float sequences."""
+        frame = read_linear(self.files[index])
+        if frame.shape[:2] != (self.height, self.width):
+            raise UsageError(f"{self.files[index]} changed size while reading; all frames must be {self.width} x {self.height}.")
+        return frame
 
     def _load(self, index: int) -> np.ndarray:
         frame = read_image(self.files[index])

@@ -13,6 +13,18 @@ from mft_propagate.output.frame import FlowFrame, FrameInfo
 from mft_propagate.types import PairFlow
 
 
+def srgb_to_linear(code: np.ndarray | torch.Tensor) -> np.ndarray:
+    """The exact sRGB EOTF (IEC 61966-2-1), the reference the colour handling is tested against."""
+    c = np.asarray(code, dtype=np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_srgb(linear: np.ndarray | torch.Tensor) -> np.ndarray:
+    """The exact inverse: scene-linear -> sRGB code values."""
+    v = np.asarray(linear, dtype=np.float64)
+    return np.where(v <= 0.0031308, 12.92 * v, 1.055 * np.maximum(v, 0) ** (1 / 2.4) - 0.055)
+
+
 def paint_field(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """A smooth premultiplied RGBA paint defined everywhere: (4, *x.shape)."""
     alpha = 0.55 + 0.4 * torch.sin(x / 7.0) * torch.cos(y / 5.0)

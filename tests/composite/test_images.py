@@ -1,4 +1,4 @@
-"""Per-frame result files: EXR premultiplied, PNG straight, written atomically."""
+"""Per-frame result files: EXR premultiplied scene-linear, PNG straight sRGB, written atomically."""
 from __future__ import annotations
 
 import cv2
@@ -10,6 +10,7 @@ import torch
 from mft_propagate.composite.composite import over, unpremultiply
 from mft_propagate.composite.images import image_path, write_rgb, write_rgba
 from mft_propagate.errors import UsageError
+from synthetic_shot import linear_to_srgb
 
 
 def _rgba() -> torch.Tensor:
@@ -28,6 +29,8 @@ def test_exr_stores_premultiplied_half(tmp_path):
     image.close()
     assert spec.channelnames == ("R", "G", "B", "A") and spec.format == oiio.TypeDesc("half")
     assert spec.get_string_attribute("compression") == "zip"
+    # tagged as what it holds: the colour as given, scene-linear Rec.709
+    assert oiio.ColorConfig().equivalent(spec.get_string_attribute("oiio:ColorSpace"), "lin_rec709")
     np.testing.assert_allclose(pixels, _rgba().permute(1, 2, 0).numpy(), atol=1e-3)
 
 
@@ -39,7 +42,8 @@ def test_png_stores_straight_16_bit(tmp_path):
     rgba = stored[..., [2, 1, 0, 3]].astype(np.float32) / 65535
     np.testing.assert_allclose(rgba[..., 3], _rgba()[3].numpy(), atol=1e-4)
     visible = rgba[..., 3] > 0
-    np.testing.assert_allclose(rgba[visible][:, :3], np.broadcast_to([0.9, 0.4, 0.1], (visible.sum(), 3)), atol=1e-4)
+    # straight colour, encoded from scene-linear into sRGB
+    np.testing.assert_allclose(rgba[visible][:, :3], np.broadcast_to(linear_to_srgb([0.9, 0.4, 0.1]), (visible.sum(), 3)), atol=2e-4)
     assert rgba[~visible][:, :3].max() == 0
 
 
@@ -47,7 +51,8 @@ def test_rgb_png_is_8_bit(tmp_path):
     path = tmp_path / "comp.0001.png"
     write_rgb(path, torch.full((3, 4, 5), 0.5))
     stored = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    assert stored.dtype == np.uint8 and stored.shape == (4, 5, 3) and (stored == 128).all()
+    assert stored.dtype == np.uint8 and stored.shape == (4, 5, 3)
+    assert (stored == round(float(linear_to_srgb(0.5)) * 255)).all()  # linear 0.5 is sRGB code value 188
 
 
 def test_failed_write_is_one_sentence_and_leaves_nothing(tmp_path):

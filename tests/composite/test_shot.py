@@ -9,7 +9,7 @@ import numpy as np
 import OpenEXR
 import pytest
 import torch
-from synthetic_shot import Shot, paint_field, write_flows, write_paint_exr
+from synthetic_shot import Shot, linear_to_srgb, paint_field, srgb_to_linear, write_flows, write_paint_exr
 
 from mft_propagate.composite.shot import WarpOptions, warp_shot
 from mft_propagate.errors import UsageError
@@ -36,7 +36,8 @@ def _straight_png(path, shot: Shot) -> torch.Tensor:
     pixels = (straight.permute(1, 2, 0).numpy() * 255).round().astype(np.uint8)
     cv2.imwrite(str(path), pixels[..., [2, 1, 0, 3]])
     quantised = torch.from_numpy(pixels.astype(np.float32) / 255).permute(2, 0, 1)
-    return torch.cat([quantised[:3] * quantised[3:4], quantised[3:4]])
+    linear = torch.from_numpy(srgb_to_linear(quantised[:3])).float()  # an 8-bit PNG holds sRGB code values
+    return torch.cat([linear * quantised[3:4], quantised[3:4]])
 
 
 def test_writes_edits_composites_and_preview(tmp_path, shot: Shot, shot_flows):
@@ -48,7 +49,7 @@ def test_writes_edits_composites_and_preview(tmp_path, shot: Shot, shot_flows):
     assert [p.name for p in summary.edits] == [f"paint.{n:04d}.exr" for n in range(shot.n_frames)]
     assert [p.name for p in summary.composites] == [f"paint_over.{n:04d}.exr" for n in range(shot.n_frames)]
     assert not list(out.glob(".*"))  # no temporary files left
-    # The reference frame's edit is the paint itself, stored premultiplied in HALF.
+    # The reference frame's edit is the paint itself, scene-linear, stored premultiplied in HALF.
     exr = OpenEXR.File(str(summary.edits[0]), separate_channels=True).channels()
     reference = np.stack([exr[c].pixels.astype(np.float32) for c in "RGBA"])
     np.testing.assert_allclose(reference, paint.numpy(), atol=2e-3)
@@ -56,7 +57,7 @@ def test_writes_edits_composites_and_preview(tmp_path, shot: Shot, shot_flows):
     edit = torch.from_numpy(np.stack([OpenEXR.File(str(summary.edits[2]), separate_channels=True).channels()[c].pixels.astype(np.float32) for c in "RGBA"]))
     comp = OpenEXR.File(str(summary.composites[2]), separate_channels=True).channels()
     composite = np.stack([comp[c].pixels.astype(np.float32) for c in "RGB"])
-    background = torch.from_numpy(plate_frames[2]).permute(2, 0, 1).float() / 255
+    background = torch.from_numpy(srgb_to_linear(plate_frames[2] / 255)).permute(2, 0, 1).float()
     np.testing.assert_allclose(composite, (edit[:3] + background * (1 - edit[3:4])).numpy(), atol=2e-3)
     # Where nothing of the paint shows, the plate is untouched.
     untouched = edit[3] == 0
@@ -77,7 +78,8 @@ def test_png_output_is_straight_alpha(tmp_path, shot: Shot, shot_flows):
     assert stored.dtype == np.float32 and cv2.imread(str(summary.edits[0]), cv2.IMREAD_UNCHANGED).dtype == np.uint16
     premultiplied = paint_field(*shot.grid()).permute(1, 2, 0).numpy()
     np.testing.assert_allclose(stored[..., 3], premultiplied[..., 3], atol=1e-4)
-    np.testing.assert_allclose(stored[..., :3], premultiplied[..., :3] / premultiplied[..., 3:], atol=1e-3)
+    # an EXR paint is scene-linear; the PNG holds its straight colour encoded as sRGB
+    np.testing.assert_allclose(stored[..., :3], linear_to_srgb(premultiplied[..., :3] / premultiplied[..., 3:]), atol=1e-3)
 
 
 def test_existing_outputs_need_overwrite(tmp_path, shot: Shot, shot_flows):
