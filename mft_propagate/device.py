@@ -9,16 +9,21 @@ PRECISIONS = {"fp32": torch.float32, "fp16": torch.float16, "bf16": torch.bfloat
 
 
 def resolve_device(name: str) -> torch.device:
-    """'auto' takes a CUDA GPU when there is one, else the CPU; 'cuda' without a GPU is an error."""
+    """'auto' takes a CUDA GPU when there is one, else the CPU; 'cuda' ('cuda:N') or 'mps' without
+    that GPU is an error."""
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cpu":
         return torch.device("cpu")
+    if name == "mps":  # Apple GPUs
+        if not torch.backends.mps.is_available():
+            raise UsageError("--device mps was requested but no Apple GPU (MPS) is available here; use --device cpu or auto.")
+        return torch.device("mps")
     if name.startswith("cuda"):
         if not torch.cuda.is_available():
             raise UsageError(f"--device {name} was requested but no CUDA GPU is available here; use --device cpu or auto.")
         return torch.device(name)
-    raise UsageError(f"unknown device '{name}'; use auto, cpu or cuda.")
+    raise UsageError(f"unknown device '{name}'; use auto, cpu, cuda or mps.")
 
 
 def resolve_precision(name: str, device: torch.device) -> torch.dtype:

@@ -383,6 +383,7 @@ def run_track(
     config: TrackConfig,
     progress: Callable[[int, int], None] | None = None,
     estimators: EstimatorFactory | None = None,
+    source: FrameSource | None = None,
 ) -> TrackSummary:
     """Track every pixel of the reference frame through the shot and write one EXR per frame.
 
@@ -390,9 +391,12 @@ def run_track(
     frame size, the settings and the weights; the output folder may not hold the source, and
     is held by one run at a time (output.folder). progress(done, total) is called after each
     written (or, with config.resume, kept) frame. estimators: builds each backend's estimator
-    for the shot's frames; default build_estimator.
+    for the shot's frames; default build_estimator. source: frames already open (e.g. held by
+    a node graph) to track instead of opening config.source, which then only names them in
+    the headers; config.frames and start_number do not apply to it.
     """
-    source = open_source(config.source, frames=config.frames, start_number=config.start_number)
+    if source is None:
+        source = open_source(config.source, frames=config.frames, start_number=config.start_number)
     reference = _frame_index(source, config.reference, "--ref")
     frames = ScaledFrames(source, config.scale)
     refuse_input_folder(config.out_dir, source.files)

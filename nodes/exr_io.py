@@ -1,122 +1,128 @@
-"""Nodes: write MFT_FLOWS as the per-frame EXR sequence, and read such a sequence back."""
+"""Nodes: save MFT_FLOWS as an EXR sequence, read such a sequence back, and the occlusion as MASK."""
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import torch
 
 from mft_propagate.errors import UsageError
-from mft_propagate.types import PairFlow
 
+from .comfy import CATEGORY, node_errors, output_folder
 from .flows import FLOWS_TYPE, FlowSequence
 from .progress import Progress
 
 
-def _folder(text: str) -> Path:
-    if not text.strip():
-        raise UsageError("the folder is empty; give the folder of the EXR sequence.")
-    return Path(os.path.expanduser(text.strip()))
-
-
 class MFTWriteFlows:
-    """Writes OUT/<name>.<frame>.exr per frame (flows, occlusion, variance, STMap and the
-    mftPropagate/* attributes), the same files `mft-propagate track` writes."""
+    """Saves the flows as OUT/<name>.<frame>.exr: copies of the EXRs MFT Track wrote (flows,
+    occlusion, variance, STMap and the mftPropagate/* attributes), byte for byte the files
+    `mft-propagate track` writes."""
 
     @classmethod
     def INPUT_TYPES(cls):
         return {
             "required": {
-                "flows": (FLOWS_TYPE,),
-                "folder": ("STRING", {"default": "", "tooltip": "output folder for the EXR sequence"}),
+                "flows": (FLOWS_TYPE, {"tooltip": "flows from MFT Track or MFT Read Flows"}),
+                "folder": ("STRING", {"default": "mft_flows", "tooltip": "output folder; a relative folder is inside ComfyUI's output folder"}),
                 "name": ("STRING", {"default": "shot", "tooltip": "file name stem: <name>.<frame>.exr"}),
-                "overwrite": ("BOOLEAN", {"default": False}),
+                "overwrite": ("BOOLEAN", {"default": False, "tooltip": "replace files of these names that already exist"}),
             }
         }
 
     RETURN_TYPES = ("STRING",)
     RETURN_NAMES = ("folder",)
+    OUTPUT_TOOLTIPS = ("the folder written, as an absolute path",)
     FUNCTION = "write"
-    CATEGORY = "MFT"
+    CATEGORY = CATEGORY
     OUTPUT_NODE = True
-    DESCRIPTION = "Write the flows as a per-frame multichannel OpenEXR sequence for compositors."
+    DESCRIPTION = "Save the flows as a per-frame multichannel OpenEXR sequence for compositors."
 
     def write(self, flows: FlowSequence, folder: str, name: str, overwrite: bool):
-        from mft_propagate.output.exr import frame_path, write_frame
-        from mft_propagate.output.frame import FlowFrame, FrameInfo
+        from mft_propagate.output.atomic import atomic_write
+        from mft_propagate.output.exr import frame_path
 
-        out = _folder(folder)
-        stem = name.strip()
-        if not stem or "/" in stem or os.sep in stem:
-            raise UsageError(f"the name '{name}' cannot be a file name stem; use letters, digits, '_' or '-'.")
-        paths = [frame_path(out, stem, number) for number in flows.frame_numbers]
-        existing = [p for p in paths if p.exists()]
-        if existing and not overwrite:
-            raise UsageError(f"{existing[0]} already exists ({len(existing)} of the files do); switch overwrite on to replace them.")
-        reference_number = flows.frame_numbers[flows.reference]
-        progress = Progress(len(flows))
-        for index, path in enumerate(paths):
-            result = PairFlow(flows.flow[index], flows.occlusion[index], flows.sigma[index])
-            info = FrameInfo(
-                frame=flows.frame_numbers[index],
-                reference_frame=reference_number,
-                backend=flows.backend,
-                source=flows.source,
-                occlusion_threshold=flows.occlusion_threshold,
-            )
-            if flows.stmap is not None and flows.stmap_alpha is not None:
-                frame = FlowFrame(result, flows.stmap[index], flows.stmap_alpha[index], info)
-            else:
-                frame = FlowFrame.from_result(result, info)
-            write_frame(path, frame)
-            progress.step()
-        return (str(out),)
+        with node_errors():
+            out = output_folder(folder)
+            stem = name.strip()
+            if not stem or "/" in stem or os.sep in stem:
+                raise UsageError(f"the name '{name}' cannot be a file name stem; use letters, digits, '_' or '-'.")
+            targets = [frame_path(out, stem, number) for number in flows.frame_numbers]
+            if out.resolve() == flows.path.resolve() and [t.name for t in targets] == [f.name for f in flows.files()]:
+                return (str(out.resolve()),)  # already there under these names
+            existing = [p for p in targets if p.exists()]
+            if existing and not overwrite:
+                raise UsageError(f"{existing[0]} already exists ({len(existing)} of the files do); switch overwrite on to replace them.")
+            progress = Progress(len(flows))
+            for source, target in zip(flows.files(), targets):
+                atomic_write(target, lambda temporary, source=source: shutil.copyfile(source, temporary))
+                progress.step()
+        return (str(out.resolve()),)
 
 
 class MFTReadFlows:
-    """Reads a folder of flow EXRs (from `mft-propagate track` or MFT Write Flows) as
-    MFT_FLOWS, after checking that it is one complete shot; also the occlusion as MASK."""
+    """Opens a folder of flow EXRs (from `mft-propagate track` or MFT Write Flows) as
+    MFT_FLOWS, after checking that it is one complete shot; frames are read where used."""
 
     @classmethod
     def INPUT_TYPES(cls):
-        return {"required": {"folder": ("STRING", {"default": "", "tooltip": "folder holding <name>.<frame>.exr"})}}
+        return {"required": {"folder": ("STRING", {"default": "", "tooltip": "folder holding <name>.<frame>.exr; a relative folder is inside ComfyUI's output folder"})}}
 
-    RETURN_TYPES = (FLOWS_TYPE, "MASK")
-    RETURN_NAMES = ("flows", "occlusion")
+    RETURN_TYPES = (FLOWS_TYPE,)
+    RETURN_NAMES = ("flows",)
+    OUTPUT_TOOLTIPS = ("the flows, read per frame by the nodes that take them",)
     FUNCTION = "read"
-    CATEGORY = "MFT"
-    DESCRIPTION = "Read a per-frame flow EXR sequence back (flows, occlusion, STMap)."
+    CATEGORY = CATEGORY
+    DESCRIPTION = "Open a per-frame flow EXR sequence (flows, occlusion, STMap)."
 
     @classmethod
     def IS_CHANGED(cls, folder):
-        path = Path(os.path.expanduser(folder.strip()))
+        try:
+            path = output_folder(folder)
+        except UsageError:
+            return ""
         if not path.is_dir():
             return ""
         return ";".join(f"{p.name}:{p.stat().st_mtime_ns}" for p in sorted(path.glob("*.exr")))
 
     def read(self, folder: str):
-        from mft_propagate.composite.flows import FlowsFolder
+        with node_errors():
+            return (FlowSequence.open(output_folder(folder)),)
 
-        sequence = FlowsFolder.open(_folder(folder))
-        n, height, width = len(sequence), sequence.height, sequence.width
-        flow, occlusion, sigma = torch.zeros(n, 2, height, width), torch.zeros(n, 1, height, width), torch.zeros(n, 1, height, width)
-        stmap, stmap_alpha = torch.zeros(n, 2, height, width), torch.zeros(n, 1, height, width)
-        progress = Progress(n)
-        for index, number in enumerate(sequence.frame_numbers):
-            frame = sequence.read(number)
-            flow[index], occlusion[index], sigma[index] = frame.result.flow, frame.result.occlusion, frame.result.sigma
-            stmap[index], stmap_alpha[index] = frame.stmap, frame.stmap_alpha
-            progress.step()
-        flows = FlowSequence(
-            flow=flow,
-            occlusion=occlusion,
-            sigma=sigma,
-            reference=sequence.frame_numbers.index(sequence.reference_frame),
-            frame_numbers=list(sequence.frame_numbers),
-            backend=sequence.backend,
-            occlusion_threshold=sequence.occlusion_threshold,
-            source=sequence.source,
-            stmap=stmap,
-            stmap_alpha=stmap_alpha,
-        )
-        return (flows, occlusion[:, 0].clone())
+
+class MFTOcclusionMask:
+    """The occlusion of frames of the flows as MASK, on the reference frame's grid: 1 where
+    the reference pixel is hidden or outside in that frame. A MASK is float32 in memory
+    (about 3.7 MB a 720p frame): take the frames you need."""
+
+    @classmethod
+    def INPUT_TYPES(cls):
+        return {
+            "required": {"flows": (FLOWS_TYPE, {"tooltip": "flows from MFT Track or MFT Read Flows"})},
+            "optional": {
+                "first_frame": ("INT", {"default": -1, "min": -1, "max": 10_000_000, "tooltip": "first source frame number; -1: the flows' first"}),
+                "last_frame": ("INT", {"default": -1, "min": -1, "max": 10_000_000, "tooltip": "last source frame number; -1: the flows' last"}),
+            },
+        }
+
+    RETURN_TYPES = ("MASK",)
+    RETURN_NAMES = ("occlusion",)
+    OUTPUT_TOOLTIPS = ("probability that each reference pixel is hidden in each frame (1 = hidden)",)
+    FUNCTION = "mask"
+    CATEGORY = CATEGORY
+    DESCRIPTION = "Per-frame occlusion of the reference frame's pixels as MASK."
+
+    def mask(self, flows: FlowSequence, first_frame: int = -1, last_frame: int = -1):
+        with node_errors():
+            numbers = flows.frame_numbers
+            first = numbers[0] if first_frame < 0 else first_frame
+            last = numbers[-1] if last_frame < 0 else last_frame
+            chosen = [i for i, n in enumerate(numbers) if first <= n <= last]
+            if not chosen:
+                raise UsageError(f"the flows cover frames {numbers[0]}-{numbers[-1]}, none in {first}-{last}; set first_frame and last_frame inside them.")
+            masks = torch.empty(len(chosen), flows.height, flows.width)
+            progress = Progress(len(chosen))
+            for slot, index in enumerate(chosen):
+                masks[slot] = flows.frame(index).result.occlusion[0]
+                progress.step()
+        return (masks,)

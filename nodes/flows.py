@@ -1,60 +1,77 @@
-"""MFT_FLOWS: the value that travels between the tracking, I/O and warp nodes."""
+"""MFT_FLOWS: the value that travels between the tracking, I/O and warp nodes.
+
+It is a handle on a folder of the per-frame flow EXRs (what `mft-propagate track` writes),
+read one frame at a time where it is used, so a long shot never sits in memory."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
-import torch
-
-from mft_propagate.output.stmap import compute_stmap, stmap_to_pixels
+from mft_propagate.composite.flows import FlowsFolder
+from mft_propagate.output.frame import FlowFrame
 
 FLOWS_TYPE = "MFT_FLOWS"
 
 
-@dataclass
+@dataclass(frozen=True)
 class FlowSequence:
-    """MFT's result for every frame of a shot, in frame order, on the CPU.
+    """A checked folder of flow EXRs (composite.flows.FlowsFolder), indexed 0 .. len - 1 in
+    frame order.
 
-    Convention:
-        - flow: (T, 2, H, W) float32, pixels, x first, on the reference grid; the reference
-          pixel p shows at p + flow[i](p) in frame i; pixel centres at integer coordinates
-        - occlusion: (T, 1, H, W) in [0, 1], probability that the reference pixel is hidden
-          (or outside) in frame i; sigma: (T, 1, H, W) pixels
-        - stmap / stmap_alpha: (T, 2, H, W) Nuke (s, t) and (T, 1, H, W), on each frame's
-          grid, as read from EXRs; None when tracked in memory (computed from the flow on use)
-        - reference: index of the reference frame; frame_numbers: the source frame number
-          of each index
+    Convention (of each `frame(i)`, see output.frame.FlowFrame):
+        - result.flow: (2, H, W) float32, pixels, x first, on the reference grid; the
+          reference pixel p shows at p + flow(p) in frame i; pixel centres at integers
+        - result.occlusion: (1, H, W) in [0, 1]; result.sigma: (1, H, W) pixels
+        - stmap (2, H, W) Nuke (s, t) and stmap_alpha (1, H, W), on frame i's grid
+    reference: index of the reference frame; frame_numbers: the source frame number of each index.
     """
 
-    flow: torch.Tensor
-    occlusion: torch.Tensor
-    sigma: torch.Tensor
-    reference: int
-    frame_numbers: list[int]
-    backend: str
-    occlusion_threshold: float
-    source: str = ""
-    stmap: torch.Tensor | None = None
-    stmap_alpha: torch.Tensor | None = None
+    folder: FlowsFolder
+
+    @classmethod
+    def open(cls, folder: Path | str) -> "FlowSequence":
+        """The flows in `folder`, checked to be one complete run (UsageError otherwise)."""
+        return cls(FlowsFolder.open(folder))
 
     def __len__(self) -> int:
-        return int(self.flow.shape[0])
+        return len(self.folder)
+
+    @property
+    def path(self) -> Path:
+        return self.folder.folder
 
     @property
     def height(self) -> int:
-        return int(self.flow.shape[-2])
+        return self.folder.height
 
     @property
     def width(self) -> int:
-        return int(self.flow.shape[-1])
+        return self.folder.width
 
-    def stmap_at(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """(stmap (2, H, W) Nuke (s, t), alpha (1, H, W)) of frame `index`: stored, or
-        computed from the flow with the tracker's occlusion threshold."""
-        if self.stmap is not None and self.stmap_alpha is not None:
-            return self.stmap[index], self.stmap_alpha[index]
-        return compute_stmap(self.flow[index], self.occlusion[index], self.occlusion_threshold)
+    @property
+    def frame_numbers(self) -> list[int]:
+        return self.folder.frame_numbers
 
-    def source_pixels_at(self, index: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """(reference pixel coordinates (2, H, W) x first, alpha (1, H, W)) on frame `index`'s grid."""
-        stmap, alpha = self.stmap_at(index)
-        return stmap_to_pixels(stmap), alpha
+    @property
+    def reference(self) -> int:
+        return self.folder.frame_numbers.index(self.folder.reference_frame)
+
+    @property
+    def backend(self) -> str:
+        return self.folder.backend
+
+    @property
+    def source(self) -> str:
+        return self.folder.source
+
+    @property
+    def occlusion_threshold(self) -> float:
+        return self.folder.occlusion_threshold
+
+    def frame(self, index: int) -> FlowFrame:
+        """Frame `index` read from its EXR (float32 CPU tensors)."""
+        return self.folder.read(self.folder.frame_numbers[index])
+
+    def files(self) -> list[Path]:
+        """The EXR files in frame order."""
+        return [self.folder.path(n) for n in self.folder.frame_numbers]

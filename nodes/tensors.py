@@ -1,23 +1,13 @@
 """ComfyUI's data types <-> the library's.
 
 ComfyUI: IMAGE is a float32 tensor (B, H, W, C) in [0, 1], C = 3 (RGB); MASK is (B, H, W) in
-[0, 1]. The library: frames are (H, W, 3) uint8 RGB; paint is (4, H, W) premultiplied RGBA.
+[0, 1]. The library: paint is (4, H, W) premultiplied RGBA (frames: source.ImageBatchSource).
 """
 from __future__ import annotations
 
-import numpy as np
 import torch
 
 from mft_propagate.errors import UsageError
-
-
-def image_to_frames(images: torch.Tensor) -> list[np.ndarray]:
-    """IMAGE (B, H, W, C) -> B frames (H, W, 3) uint8 RGB (alpha dropped, grey repeated)."""
-    if images.ndim != 4:
-        raise UsageError(f"expected an IMAGE batch (B, H, W, C), got a tensor of shape {tuple(images.shape)}.")
-    rgb = images[..., :3] if images.shape[-1] >= 3 else images[..., :1].expand(*images.shape[:3], 3)
-    frames = (rgb.clamp(0.0, 1.0) * 255.0).round().to(torch.uint8).cpu().numpy()
-    return [np.ascontiguousarray(frame) for frame in frames]
 
 
 def pick_reference(batch: torch.Tensor, reference: int, n_frames: int, what: str) -> torch.Tensor:

@@ -6,14 +6,22 @@ from pathlib import Path
 
 import cv2
 import pytest
+import comfyui_stub
 from comfy_harness import REPOSITORY, load_custom_node, textured_clip
+
+
+@pytest.fixture
+def comfyui(tmp_path, monkeypatch):
+    """ComfyUI's modules as stand-ins (comfyui_stub), its folders under tmp_path/ComfyUI.
+    Request it before `pack`, as ComfyUI is there before it loads custom nodes."""
+    return comfyui_stub.install(monkeypatch, tmp_path / "ComfyUI")
 
 
 @pytest.fixture
 def pack(tmp_path):
     """The repository cloned (here: linked) into a ComfyUI custom_nodes/ folder and loaded."""
     custom_nodes = tmp_path / "ComfyUI" / "custom_nodes"
-    custom_nodes.mkdir(parents=True)
+    custom_nodes.mkdir(parents=True, exist_ok=True)
     (custom_nodes / "mft-propagate").symlink_to(REPOSITORY, target_is_directory=True)
     module = load_custom_node(custom_nodes / "mft-propagate")
     yield module

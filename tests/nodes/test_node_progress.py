@@ -1,78 +1,52 @@
-"""Long node runs report progress and honour Cancel through ComfyUI's own hooks when present.
-
-ComfyUI is not installed here: the two hooks the pack uses are provided as stand-in modules
-with ComfyUI's interfaces (comfy.utils.ProgressBar(total).update(n) and
-comfy.model_management.throw_exception_if_processing_interrupted())."""
+"""Long node runs report progress and honour Cancel through ComfyUI's own hooks when present
+(the stand-ins in comfyui_stub), and are silent without ComfyUI."""
 from __future__ import annotations
 
 import sys
-import types
 
 import pytest
 import torch
 from comfy_harness import run_node
+from comfyui_stub import Interrupted
+
+from mft_propagate.output.exr import frame_path, write_frame
+from mft_propagate.output.frame import FlowFrame, FrameInfo
+from mft_propagate.types import PairFlow
 
 
-class _Interrupted(Exception):
-    pass
+def _still_flows(pack, folder, n_frames: int = 4):
+    """A shot that does not move, as flow EXRs, opened as MFT_FLOWS."""
+    for number in range(n_frames):
+        result = PairFlow(torch.zeros(2, 8, 8), torch.zeros(1, 8, 8), torch.zeros(1, 8, 8))
+        info = FrameInfo(frame=number, reference_frame=0, backend="exact", source="still", occlusion_threshold=0.5)
+        write_frame(frame_path(folder, "still", number), FlowFrame.from_result(result, info))
+    return sys.modules[f"{pack.__name__}.nodes.flows"].FlowSequence.open(folder)
 
 
-@pytest.fixture
-def comfy(monkeypatch):
-    state = {"bars": [], "checks": 0, "interrupt_after": None}
-
-    class ProgressBar:
-        def __init__(self, total):
-            self.total, self.current = total, 0
-            state["bars"].append(self)
-
-        def update(self, value):
-            self.current += value
-
-    def throw_exception_if_processing_interrupted():
-        state["checks"] += 1
-        if state["interrupt_after"] is not None and state["checks"] > state["interrupt_after"]:
-            raise _Interrupted()
-
-    package = types.ModuleType("comfy")
-    utils = types.ModuleType("comfy.utils")
-    utils.ProgressBar = ProgressBar
-    management = types.ModuleType("comfy.model_management")
-    management.throw_exception_if_processing_interrupted = throw_exception_if_processing_interrupted
-    package.utils, package.model_management = utils, management
-    for name, module in (("comfy", package), ("comfy.utils", utils), ("comfy.model_management", management)):
-        monkeypatch.setitem(sys.modules, name, module)
-    return state
-
-
-def _still_flows(pack, n_frames: int = 4):
-    FlowSequence = sys.modules[f"{pack.__name__}.nodes.flows"].FlowSequence
-    return FlowSequence(
-        flow=torch.zeros(n_frames, 2, 8, 8),
-        occlusion=torch.zeros(n_frames, 1, 8, 8),
-        sigma=torch.zeros(n_frames, 1, 8, 8),
-        reference=0,
-        frame_numbers=list(range(n_frames)),
-        backend="exact",
-        occlusion_threshold=0.5,
-    )
-
-
-def test_progress_bar_advances_once_per_frame(pack, comfy):
-    image, alpha = run_node(pack, "MFTWarp", flows=_still_flows(pack), mode="flow", mask=torch.ones(1, 8, 8))
-    (bar,) = comfy["bars"]
-    assert bar.total == 4 and bar.current == 4 and comfy["checks"] == 4
+def test_progress_bar_advances_once_per_frame(comfyui, pack, tmp_path):
+    image, alpha = run_node(pack, "MFTWarp", flows=_still_flows(pack, tmp_path / "f"), mode="flow", mask=torch.zeros(1, 8, 8))
+    (bar,) = comfyui["bars"]
+    assert bar.total == 4 and bar.current == 4 and comfyui["checks"] == 4
     assert torch.allclose(alpha, torch.ones(4, 8, 8))
 
 
-def test_cancel_stops_the_run(pack, comfy):
-    comfy["interrupt_after"] = 2
-    with pytest.raises(_Interrupted):
-        run_node(pack, "MFTWarp", flows=_still_flows(pack), mode="stmap", mask=torch.ones(1, 8, 8))
-    assert comfy["bars"][0].current == 2
+def test_cancel_stops_the_run(comfyui, pack, tmp_path):
+    comfyui["interrupt_after"] = 2
+    with pytest.raises(Interrupted):
+        run_node(pack, "MFTWarp", flows=_still_flows(pack, tmp_path / "f"), mode="stmap", mask=torch.zeros(1, 8, 8))
+    assert comfyui["bars"][0].current == 2
 
 
-def test_silent_without_comfyui(pack):
+def test_cancel_stops_tracking_and_leaves_no_partial_file(comfyui, pack, clip_sequence):
+    source, *_ = run_node(pack, "MFTLoadFrames", path=str(clip_sequence))
+    comfyui["interrupt_after"] = 2
+    with pytest.raises(Interrupted):
+        run_node(pack, "MFTTrack", source=source, reference=0, device="cpu")
+    (scratch,) = (comfyui["root"] / "temp").iterdir()
+    assert not [p for p in scratch.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_silent_without_comfyui(pack, tmp_path):
     assert "comfy" not in sys.modules
-    _, alpha = run_node(pack, "MFTWarp", flows=_still_flows(pack, 2), mode="flow", mask=torch.ones(1, 8, 8))
+    _, alpha = run_node(pack, "MFTWarp", flows=_still_flows(pack, tmp_path / "f", 2), mode="flow", mask=torch.zeros(1, 8, 8))
     assert alpha.shape == (2, 8, 8)
