@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     "mft_propagate.commands.info",
     "mft_propagate.commands.weights",
     "mft_propagate.commands.warp",
+    "mft_propagate.commands.points",
     "mft_propagate.commands.evaluate",
     "mft_propagate.commands.bench",
     "mft_propagate.commands.farm",
