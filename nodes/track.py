@@ -1,6 +1,8 @@
 """Node: run MFT from a reference frame over a shot, writing the flows as EXRs read per frame."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import torch
 
 from mft_propagate.errors import UsageError
@@ -108,8 +110,6 @@ class MFTTrack:
 
 def _stem(label: str) -> str:
     """The EXR file name stem for an IMAGE batch: the named clip's, else 'shot'."""
-    from pathlib import Path
-
     stem = Path(label.strip()).name.split(".")[0] if label.strip() and label.strip() != IMAGE_BATCH else ""
     return stem if stem and stem.isprintable() else "shot"
 
