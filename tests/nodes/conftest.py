@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import sys
+import tempfile
 from pathlib import Path
 
 import cv2
@@ -18,8 +19,12 @@ def comfyui(tmp_path, monkeypatch):
 
 
 @pytest.fixture
-def pack(tmp_path):
-    """The repository cloned (here: linked) into a ComfyUI custom_nodes/ folder and loaded."""
+def pack(tmp_path, monkeypatch):
+    """The repository cloned (here: linked) into a ComfyUI custom_nodes/ folder and loaded;
+    scratch files that would go to the system's temporary folder go under tmp_path."""
+    scratch = tmp_path / "system-temp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
     custom_nodes = tmp_path / "ComfyUI" / "custom_nodes"
     custom_nodes.mkdir(parents=True, exist_ok=True)
     (custom_nodes / "mft-propagate").symlink_to(REPOSITORY, target_is_directory=True)

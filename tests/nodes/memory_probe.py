@@ -47,7 +47,7 @@ def write_clip(path: Path, n_frames: int, width: int, height: int) -> None:
 
 def main(mode: str, n_frames: int, size: str, out: str) -> None:
     width, height = (int(v) for v in size.split("x"))
-    root = Path(tempfile.mkdtemp(prefix="mft-memory-"))
+    root = Path(tempfile.mkdtemp(prefix="mft-memory-", dir=Path(out).resolve().parent))
     monkeypatch = pytest.MonkeyPatch()
     state = comfyui_stub.install(monkeypatch, root / "ComfyUI")
     samples: dict[str, list[float]] = {}
