@@ -1,7 +1,6 @@
 """Nodes: open a video or an image sequence as a lazy MFT_SOURCE, and decode one as IMAGE."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import torch
 

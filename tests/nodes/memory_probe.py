@@ -14,7 +14,6 @@ import tempfile
 from pathlib import Path
 
 import av
-import numpy as np
 import pytest
 import torch
 
