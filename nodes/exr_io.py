@@ -113,6 +113,7 @@ class MFTOcclusionMask:
 
     def mask(self, flows: FlowSequence, first_frame: int = -1, last_frame: int = -1):
         with node_errors():
+            flows.folder.require(("flow", "occlusion"), "MFT Occlusion Mask")
             numbers = flows.frame_numbers
             first = numbers[0] if first_frame < 0 else first_frame
             last = numbers[-1] if last_frame < 0 else last_frame

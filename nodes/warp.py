@@ -92,6 +92,7 @@ class MFTWarp:
         softness: float = -1.0,
     ):
         with node_errors():
+            flows.folder.require(("stmap",) if mode == "stmap" else ("flow", "occlusion"), f"MFT Warp in {mode} mode")
             paint = _paint(flows, image, mask, mask_is)
             threshold = flows.occlusion_threshold if occlusion_threshold < 0 else float(occlusion_threshold)
             fade = None if softness < 0 else float(softness)

@@ -20,8 +20,8 @@ class PointTrack:
     Convention: pixels, x right, y down, pixel centres at integer coordinates (DESIGN.md);
     `reference` is (x, y) on the reference frame, x[i], y[i] its position in frame
     frame_numbers[i]. occlusion[i]: MFT's probability that it is hidden there (bilinear
-    between pixels); sigma[i]: std of the position error, pixels; visible[i]: occlusion at
-    most the threshold and the position inside the frame.
+    between pixels); sigma[i]: std of the position error, pixels (inf when the run wrote no
+    variance layer); visible[i]: occlusion at most the threshold and the position inside the frame.
     """
 
     name: str
@@ -73,6 +73,7 @@ def track_points(
     point outside the reference frame, no points, or a bad folder.
     """
     folder = flows if isinstance(flows, FlowsFolder) else FlowsFolder.open(flows)
+    folder.require(("flow", "occlusion"), "points")
     if not points:
         raise UsageError("no points to track; give at least one with --at X,Y.")
     for name, x, y in points:
@@ -89,12 +90,13 @@ def track_points(
     for index, number in enumerate(folder.frame_numbers):
         result = folder.read(number).result
         flow, occlusion, variance = result.flow.numpy(), result.occlusion[0].numpy(), result.sigma[0].numpy() ** 2
+        known = bool(np.isfinite(variance).all())  # a run without the variance layer reads as sigma inf
         for k, (_, x, y) in enumerate(points):
             values[k, :, index] = (
                 x + sample_bilinear(flow[0], x, y),
                 y + sample_bilinear(flow[1], x, y),
                 sample_bilinear(occlusion, x, y),
-                math.sqrt(max(sample_bilinear(variance, x, y), 0.0)),
+                math.sqrt(max(sample_bilinear(variance, x, y), 0.0)) if known else math.inf,
             )
         if progress is not None:
             progress(index + 1, n)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from pathlib import Path
 
 from ..errors import UsageError
@@ -38,7 +39,7 @@ def to_csv(tracks: PointTracks) -> str:
 
 def to_json(tracks: PointTracks) -> str:
     """The tracks with the shot's size, reference frame and threshold; per frame the position
-    (pixels), Fusion's normalised position, visibility, occlusion and sigma."""
+    (pixels), Fusion's normalised position, visibility, occlusion and sigma (null when unknown)."""
     width, height = tracks.width, tracks.height
     document = {
         "width": width,
@@ -58,7 +59,7 @@ def to_json(tracks: PointTracks) -> str:
                         "fusion": [round((float(track.x[i]) + 0.5) / width, 6), round(1 - (float(track.y[i]) + 0.5) / height, 6)],
                         "visible": bool(track.visible[i]),
                         "occlusion": round(float(track.occlusion[i]), 4),
-                        "sigma": round(float(track.sigma[i]), 4),
+                        "sigma": round(float(track.sigma[i]), 4) if math.isfinite(track.sigma[i]) else None,
                     }
                     for i, number in enumerate(tracks.frame_numbers)
                 ],

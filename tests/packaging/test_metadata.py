@@ -67,7 +67,7 @@ def test_the_sdist_holds_the_library_but_no_tests(tmp_path):
             shutil.rmtree(leftover, ignore_errors=True)
     with tarfile.open(tmp_path / name) as archive:
         members = [m.split("/", 1)[1] for m in archive.getnames() if "/" in m]
-    assert "LICENSE" in members and "mft_propagate/pipeline.py" in members
+    assert "LICENSE" in members and "mft_propagate/cli.py" in members
     assert "mft_propagate/estimators/raft/schema.json" in members
     assert not [m for m in members if m.startswith(("tests/", "benchmarks/"))]
 
