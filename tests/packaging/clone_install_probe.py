@@ -9,11 +9,13 @@ from __future__ import annotations
 import importlib.util
 import json
 import sys
+import tempfile
 from pathlib import Path
 
 
 def main(node_folder: Path, work: Path) -> None:
     found_before = importlib.util.find_spec("mft_propagate") is not None
+    tempfile.tempdir = str(work)  # MFT Track's scratch EXRs (outside ComfyUI: the system's temp folder) stay in the test's folder
     sys.path.insert(0, str(node_folder / "tests" / "nodes"))  # the harness that loads a custom node as ComfyUI does
     import cv2
     from comfy_harness import load_custom_node, run_node, textured_clip
