@@ -12,13 +12,13 @@ from pathlib import Path
 from typing import Iterator
 
 from . import __version__
-from .commands import bench, evaluate, farm, info, track, warp, weights
+from .commands import bench, evaluate, farm, info, points, track, warp, weights
 from .errors import UsageError
 
 # The commands, in the order `--help` lists them. Each module defines `register(subparsers)`,
 # adding its subcommand(s) with `set_defaults(run=callable(args) -> int)`, and imports its
 # heavy dependencies inside the run function so that `--help` stays fast.
-COMMANDS = (track, info, weights, warp, evaluate, bench, farm)
+COMMANDS = (track, info, weights, warp, points, evaluate, bench, farm)
 DEFAULT_COMMAND = "track"
 
 

@@ -39,7 +39,7 @@ from ..output.references import reference_folders
 from ..output.stmap import stmap_to_pixels
 from ..output.flows import _NAME, FlowsFolder
 from .paint import Paint
-from .shot import ShotOutputs, WarpOptions, WarpSummary, checked_options, paint_for, warp_threshold, write_shot
+from .shot import ShotOutputs, WarpOptions, WarpSummary, checked_options, linear_rgba, paint_for, warp_threshold, write_shot
 from .warp import carry_forward, occlusion_alpha, warp_stmap
 
 SIGMA_FLOOR = 0.1  # pixels: s_0 of the rule
@@ -292,7 +292,7 @@ def warp_keyframes(
         needed = ("flow", "occlusion", "variance") if options.mode == "flow" else ("variance", "stmap")
         flows.folders[k].require(needed, f"a warp over several keyframes in {options.mode} mode")
     layers = {k: paint_for(paints[k], options, flows.folders[k]) for k in numbers}
-    rgba = {k: torch.from_numpy(layers[k].rgba).to(device) for k in numbers}
+    rgba = {k: torch.from_numpy(linear_rgba(layers[k], options.colorspace)).to(device) for k in numbers}
     thresholds = {k: warp_threshold(flows.folders[k].occlusion_threshold, options) for k in numbers}
     readers = {k: _SmoothedFrames(flows.folders[k], rule.smoothing, device) for k in numbers}
 

@@ -3,25 +3,29 @@ written per frame, optionally over the plate and as a preview movie."""
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
 import torch
 
 from ..device import resolve_device
 from ..errors import UsageError
+from ..frames import FrameSource, ImageSequence, open_source
 from ..output.folder import refuse_input_files, refuse_input_folder
 from ..output.stmap import stmap_to_pixels
-from .composite import over, to_uint8
 from ..output.flows import FlowsFolder
-from .images import FORMATS, image_path, write_layers, write_rgb, write_rgba
+from .colour import DISPLAY_DEFAULT, check_colorspace, linear_paint, to_linear
+from .composite import over
+from .images import FORMATS, display_uint8, image_path, write_layers, write_rgb, write_rgba
 from .paint import Paint, load_paint
 from .preview import PreviewWriter
 from .warp import occlusion_alpha, warp_forward, warp_stmap
 
 MODES = ("flow", "stmap")
-# Without a plate the preview shows the edit over mid grey, where black and white paint both show.
+# Without a plate the preview shows the edit over mid grey (display code value 0.5), where
+# black and white paint both show.
 _PREVIEW_BACKGROUND = 0.5
 
 
@@ -41,6 +45,10 @@ class WarpOptions:
         composites over the plate follow it (HALF RGB / 8-bit RGB).
     overwrite: replace output files that exist.
     device: where the warping runs: 'auto' (a CUDA GPU when there is one), 'cpu' or 'cuda'.
+    colorspace: the colour space of display-referred inputs (8/16-bit paint, video / PNG /
+        JPEG plates) and of the PNG and movie outputs, an OpenColorIO name (composite.colour);
+        the warp itself and every EXR it writes are scene-linear Rec.709, float EXR plates
+        and paint are read as scene-linear.
     """
 
     mode: str = "flow"
@@ -51,6 +59,7 @@ class WarpOptions:
     format: str = "exr"
     overwrite: bool = False
     device: str = "auto"
+    colorspace: str = DISPLAY_DEFAULT
 
 
 @dataclass
@@ -89,7 +98,7 @@ def warp_shot(
     flows.require(("stmap",) if options.mode == "stmap" else ("flow", "occlusion"), f"warp --mode {options.mode}")
     threshold = warp_threshold(flows.occlusion_threshold, options)
     paint = paint_for(paint, options, flows)
-    rgba = torch.from_numpy(paint.rgba).to(device)
+    rgba = torch.from_numpy(linear_rgba(paint, options.colorspace)).to(device)
 
     def carry(number: int) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         frame = flows.read(number)
@@ -109,7 +118,7 @@ def checked_options(options: WarpOptions | None) -> WarpOptions:
         raise UsageError(f"unknown warp mode '{options.mode}'; use flow or stmap.")
     if options.format not in FORMATS:
         raise UsageError(f"unknown output format '{options.format}'; use exr or png.")
-    return options
+    return replace(options, colorspace=check_colorspace(options.colorspace))
 
 
 def warp_threshold(tracked: float, options: WarpOptions) -> float:
@@ -118,6 +127,12 @@ def warp_threshold(tracked: float, options: WarpOptions) -> float:
     if not 0.0 <= threshold <= 1.0 or (options.softness is not None and not 0.0 <= options.softness <= 1.0):
         raise UsageError("--occlusion-threshold and --softness are probabilities; give values in [0, 1].")
     return threshold
+
+
+def linear_rgba(paint: Paint, colorspace: str) -> np.ndarray:
+    """The paint's (4, H, W) premultiplied RGBA in scene-linear light, as the warp carries it:
+    float paint as stored, display-referred paint decoded from `colorspace`."""
+    return paint.rgba if paint.linear else linear_paint(paint.rgba, colorspace)
 
 
 def paint_for(paint: Path | str | Paint, options: WarpOptions, flows: FlowsFolder) -> Paint:
@@ -191,21 +206,23 @@ def write_shot(
         for done, number in enumerate(shot.frame_numbers, start=1):
             edit, extra = carry(number)
             if options.format == "exr":
-                write_rgba(edits[done - 1], edit, extra)
+                write_rgba(edits[done - 1], edit, options.colorspace, extra)
             else:
-                write_rgba(edits[done - 1], edit)
+                write_rgba(edits[done - 1], edit, options.colorspace)
                 if layer_files:
                     write_layers(layer_files[done - 1], extra)
             mean_alpha.append(float(edit[3].sum()) / reference_alpha)
             if plate_frames is not None:
-                background = torch.from_numpy(plate_frames[plate_index[number]]).to(edit.device).permute(2, 0, 1).float() / 255.0
+                background = torch.from_numpy(plate_linear(plate_frames, plate_index[number], options.colorspace)).to(edit.device).permute(2, 0, 1)
                 shown = over(edit, background)
-                write_rgb(composites[done - 1], shown)
+                write_rgb(composites[done - 1], shown, options.colorspace)
             else:
-                grey = grey if grey is not None else torch.full((3, height, width), _PREVIEW_BACKGROUND, device=edit.device)
+                if grey is None:
+                    display_grey = np.full((height, width, 3), _PREVIEW_BACKGROUND, np.float32)
+                    grey = torch.from_numpy(to_linear(display_grey, options.colorspace)).permute(2, 0, 1).to(edit.device)
                 shown = over(edit, grey)
             if movie is not None:
-                movie.write(to_uint8(shown).cpu().numpy())
+                movie.write(display_uint8(shown.permute(1, 2, 0).cpu().numpy(), options.colorspace))
             if progress is not None:
                 progress(done, len(shot.frame_numbers))
     except BaseException:
@@ -218,8 +235,6 @@ def write_shot(
 
 def _open_plate(plate: Path | str, flows: ShotOutputs):
     """The plate as a frame source and its index of each of the flows' frame numbers."""
-    from ..frames import open_source
-
     source = open_source(Path(plate))
     height, width = flows.size
     if (source.height, source.width) != (height, width):
@@ -245,3 +260,11 @@ def _check_outputs(paths: list[Path], overwrite: bool) -> None:
             f"{existing[0]} already exists ({len(existing)} of the outputs do); pass --overwrite to replace them."
         )
 
+
+def plate_linear(plate: FrameSource, index: int, colorspace: str = DISPLAY_DEFAULT) -> np.ndarray:
+    """Frame `index` of the plate as (H, W, 3) float32 scene-linear Rec.709: a float image
+    sequence (EXR) as stored, unclipped; anything else (video, 8/16-bit images, decoded to
+    display code values) decoded from `colorspace`."""
+    if isinstance(plate, ImageSequence) and plate.is_float(index):
+        return plate.float_pixels(index)
+    return to_linear(plate[index].astype(np.float32) / 255.0, colorspace)

@@ -41,8 +41,9 @@ def run_track(
     is held by one run at a time (output.folder). progress(done, total) is called after each
     written (or, with config.resume, kept) frame. estimators: builds each backend's estimator
     for the shot's frames; default build_estimator. frames: the shot as the tracker works on
-    it (shot_frames of config's source, frame range and start number), to share decoded frames
-    and digests between runs (keyframes); None opens it here.
+    it (shot_frames of a source: config's, opened with its frame range and start number, or
+    one already open, e.g. held by a node graph, which config.source then only names in the
+    headers), to share decoded frames and digests between runs; None opens config.source.
     """
     layer_names(",".join(config.layers))
     source = frames.source if frames is not None else open_source(config.source, frames=config.frames, start_number=config.start_number)

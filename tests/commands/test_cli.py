@@ -19,7 +19,7 @@ def test_a_misspelt_command_is_one_sentence_naming_the_closest(capsys) -> None:
     err = capsys.readouterr().err
     assert err == (
         "mft-propagate: error: unknown command 'wrap' (did you mean warp?); the commands are: "
-        "track, info, weights, warp, eval, bench, pairs, chain, farm-plan.\n"
+        "track, info, weights, warp, points, eval, bench, pairs, chain, farm-plan.\n"
     )
 
 
