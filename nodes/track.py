@@ -103,7 +103,7 @@ class MFTTrack:
                 strategy=strategy,
                 overwrite=overwrite,
             )
-            run_track(config, progress=Progress(len(numbers)), frames=shot_frames(frames, config))
+            run_track(config, progress=Progress(len(numbers)), frames=None if frames is None else shot_frames(frames, config))
             return (FlowSequence.open(config.out_dir),)
 
 

@@ -7,7 +7,7 @@ import sys
 import pytest
 from comfy_harness import REPOSITORY
 
-NODES = ["MFTLoadFrames", "MFTFramesToImages", "MFTTrack", "MFTWriteFlows", "MFTReadFlows", "MFTOcclusionMask", "MFTWarp", "MFTWarpToVideo"]
+NODES = ["MFTLoadFrames", "MFTFramesToImages", "MFTTrack", "MFTWriteFlows", "MFTReadFlows", "MFTOcclusionMask", "MFTWarp", "MFTWarpToVideo", "MFTTrackKeyframes", "MFTWarpKeyframes"]
 
 
 def test_loads_like_a_custom_node_without_comfyui(pack):

@@ -1,0 +1,52 @@
+"""The command line's allocator setting: large buffers mapped on their own, so freeing one
+gives its memory back at once."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import mft_propagate.memory
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_a_freed_large_buffer_is_returned_to_the_system():
+    # In a fresh process, as the writer threads do: one 8 MB buffer freed (which, left to
+    # itself, raises glibc's mmap threshold past 8 MB), then 40 more with a small block
+    # allocated after them, all freed. Without the setting the heap keeps all 320 MB (the small
+    # block pins its top); with it the resident size is back near where it started.
+    script = """
+import ctypes, importlib.util, resource, sys
+# The module alone, without the package (whose torch import changes the allocator's state).
+spec = importlib.util.spec_from_file_location("memory", sys.argv[1])
+memory = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(memory)
+return_large_buffers = memory.return_large_buffers
+def rss():
+    with open('/proc/self/statm') as f:
+        return int(f.read().split()[1]) * resource.getpagesize() / 2**20
+assert return_large_buffers()
+libc = ctypes.CDLL('libc.so.6')
+libc.malloc.restype = ctypes.c_void_p
+libc.free.argtypes = [ctypes.c_void_p]
+libc.memset.argtypes = [ctypes.c_void_p, ctypes.c_int, ctypes.c_size_t]
+libc.free(libc.malloc(8 << 20))
+start = rss()
+blocks = []
+for _ in range(40):
+    p = libc.malloc(8 << 20)
+    libc.memset(p, 1, 8 << 20)
+    blocks.append(p)
+pin = libc.malloc(64)
+peak = rss()
+for p in blocks:
+    libc.free(p)
+print(start, peak, rss())
+"""
+    module = Path(mft_propagate.memory.__file__)
+    out = subprocess.run([sys.executable, "-c", script, str(module)], capture_output=True, text=True, check=True).stdout.split()
+    start, peak, after = (float(v) for v in out)
+    assert peak - start > 300  # the buffers were really touched
+    assert after - start < 20
