@@ -24,8 +24,8 @@ from typing import Callable, Iterator, Sequence
 import numpy as np
 
 from .estimators.registry import EstimatorOptions, build_estimator
-from .farm.pair_cache import Lookup
-from .farm.stages import CachedEstimator, PairCounts, run_cached
+from .pipeline.pair_cache import Lookup
+from .pipeline.pairs import CachedEstimator, PairCounts, run_cached
 from .frames import open_source
 from .frames.base import frame_digest
 from .output.references import check_references, parse_references, reference_folder

@@ -172,7 +172,7 @@ def _run_references_on(source: ImageBatchSource, config, references: list[int], 
     that is already open, an IMAGE batch, which run_references cannot open from a path: the
     same runs, estimators and SharedPairs, all references reading one ScaledFrames."""
     from mft_propagate.estimators.registry import build_estimator
-    from mft_propagate.farm.stages import CachedEstimator, PairCounts
+    from mft_propagate.pipeline.pairs import CachedEstimator, PairCounts
     from mft_propagate.keyframes import DEFAULT_SHARED_BYTES, SharedPairs, shared_uses
     from mft_propagate.output.references import reference_folder
     from mft_propagate.pipeline import run_track, shot_frames

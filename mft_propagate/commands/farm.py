@@ -89,7 +89,8 @@ def run_chain(args: argparse.Namespace) -> int:
     if len(args.ref) > 1:  # each reference into OUT/refNNNN/, every one's pairs checked first
         from dataclasses import replace
 
-        from ..farm.stages import missing_pairs, open_cache
+        from ..farm.stages import missing_pairs
+        from ..pipeline.pairs import open_cache
         from ..output.references import reference_folder
 
         configs = [replace(config, reference=r, out_dir=reference_folder(config.out_dir, r)) for r in args.ref]
@@ -132,7 +133,8 @@ def _forwarded_options(args: argparse.Namespace) -> list[str]:
 def run_plan(args: argparse.Namespace) -> int:
     from ..farm.plan import make_plan
     from ..output.exr import LAYERS
-    from ..farm.stages import default_cache, target_frames
+    from ..farm.stages import target_frames
+    from ..pipeline.pairs import default_cache
     from ..frames import open_source
     from ..output.atomic import atomic_write
     from ..output.folder import refuse_input_files

@@ -144,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
     counts = None
     with FrameProgress("tracking") as progress:
         if config.resume or args.cache is not None:
-            from ..farm.stages import default_cache, run_cached
+            from ..pipeline.pairs import default_cache, run_cached
 
             summary, counts = run_cached(config, args.cache or default_cache(config.out_dir), progress=progress)
         else:
@@ -168,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _run_references(config, args: argparse.Namespace) -> int:
     """Several references: each into OUT/refNNNN/, shared pairs estimated once (keyframes)."""
-    from ..farm.stages import default_cache
+    from ..pipeline.pairs import default_cache
     from ..keyframes import run_references
     from .progress import FrameProgress
 

@@ -2,9 +2,10 @@
 resumable single-process runs over the same cache, the Dask engine and farm plans
 (see docs/farm.md)."""
 from .distributed import compute_pairs_distributed, dask_client
-from .pair_cache import PairCache
+from ..pipeline.pair_cache import PairCache
 from .plan import FarmPlan, Task, make_plan
-from .stages import PairCounts, chain, compute_pairs, run_cached
+from ..pipeline.pairs import PairCounts, run_cached
+from .stages import chain, compute_pairs
 
 __all__ = [
     "FarmPlan",

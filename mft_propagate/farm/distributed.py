@@ -22,7 +22,8 @@ import torch
 from ..errors import UsageError
 from ..extras import require
 from ..pipeline import TrackConfig
-from .stages import PairCounts, PairStage, open_cache, target_frames
+from ..pipeline.pairs import PairCounts, open_cache
+from .stages import PairStage, target_frames
 
 if TYPE_CHECKING:
     from distributed import Client

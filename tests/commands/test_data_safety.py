@@ -20,7 +20,7 @@ import torch
 from test_track import _assert_one_sentence, _run, _write_video
 
 from mft_propagate.evaluation.scenes import SceneConfig, generate_scene
-from mft_propagate.farm.pair_cache import PairCache
+from mft_propagate.pipeline.pair_cache import PairCache
 from mft_propagate.frames import open_source
 from mft_propagate.output.exr import read_frame, read_header
 from mft_propagate.output.lock import LOCK_NAME, FolderLock

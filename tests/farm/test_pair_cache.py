@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from mft_propagate.errors import UsageError
-from mft_propagate.farm.pair_cache import MANIFEST, PairCache
+from mft_propagate.pipeline.pair_cache import MANIFEST, PairCache
 from mft_propagate.types import PairFlow
 
 SETTINGS = {"source": "/shots/a.mp4", "scale": 0.5, "backends": ["raft"], "backend_options": {}}

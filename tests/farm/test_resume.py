@@ -12,7 +12,7 @@ from pathlib import Path
 
 from farm_clip import write_clip
 
-from mft_propagate.farm.pair_cache import PairCache
+from mft_propagate.pipeline.pair_cache import PairCache
 from mft_propagate.output.exr import read_frame
 from mft_propagate.pipeline import TrackConfig, run_track
 

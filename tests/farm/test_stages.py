@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from mft_propagate.errors import UsageError
-from mft_propagate.farm.stages import chain, compute_pairs, run_cached
+from mft_propagate.farm.stages import chain, compute_pairs
+from mft_propagate.pipeline.pairs import run_cached
 from mft_propagate.pipeline import TrackConfig
 from farm_clip import N_FRAMES, REFERENCE, TOTAL_PAIRS
 
