@@ -19,18 +19,14 @@ import time
 from collections import Counter
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
-
-import numpy as np
+from typing import Callable
 
 from .estimators.registry import EstimatorOptions, build_estimator
 from .pipeline.pair_cache import Lookup
 from .pipeline.pairs import CachedEstimator, PairCounts, run_cached
-from .frames import open_source
-from .frames.base import frame_digest
+from .frames import FrameSource, open_source
 from .output.references import check_references, parse_references, reference_folder
 from .pipeline import ScaledFrames, TrackConfig, TrackSummary, run_track, shot_frames
-from .tracking.build import TrackerSpec, build_tracker
 from .tracking.schedule import schedule
 from .types import Estimator, PairFlow
 
@@ -39,10 +35,10 @@ from .types import Estimator, PairFlow
 DEFAULT_SHARED_BYTES = 1 << 30
 
 
-def shared_uses(config: TrackConfig | TrackerSpec, references: list[int], frame_numbers: list[int]) -> Counter:
+def shared_uses(config: TrackConfig, references: list[int], frame_numbers: list[int]) -> Counter:
     """(backend, left, target) source frame numbers -> how many of the references' runs
-    estimate that pair (each backend of the run, or of the tracker spec, with its own MFT gaps)."""
-    spec = config.tracker_spec() if isinstance(config, TrackConfig) else config
+    estimate that pair (each backend of the run with its own MFT gaps)."""
+    spec = config.tracker_spec()
     uses: Counter = Counter()
     for backend in dict.fromkeys(spec.members):
         deltas = spec.deltas(backend)
@@ -112,6 +108,7 @@ def run_references(
     progress: Callable[[int, int], None] | None = None,
     cache_dir: Path | None = None,
     budget: int = DEFAULT_SHARED_BYTES,
+    source: FrameSource | None = None,
 ) -> KeyframeSummary:
     """Track the shot from each of `references` (source frame numbers, increasing, each once)
     into reference_folder(config.out_dir, r); config.reference is ignored.
@@ -119,11 +116,14 @@ def run_references(
     Every reference is checked against the shot before anything is written. cache_dir: share
     the pairs through that pair cache (farm.stages.run_cached: kept on disk, reused by a
     resumed run); None shares them in memory (SharedPairs, up to `budget` bytes).
-    progress(done, total) counts the frames of all runs together.
+    progress(done, total) counts the frames of all runs together. source: frames already
+    open (e.g. an IMAGE batch in a node graph) to track instead of opening config.source,
+    which then only names them in the headers (as run_track's `frames`).
     """
     start = time.perf_counter()
     parse_references(",".join(map(str, references)))  # the same sentences as on the command line
-    source = open_source(config.source, frames=config.frames, start_number=config.start_number)
+    if source is None:
+        source = open_source(config.source, frames=config.frames, start_number=config.start_number)
     numbers = list(source.frame_numbers)
     check_references(references, numbers)
     frames = shot_frames(source, config)
@@ -143,62 +143,9 @@ def run_references(
         done_before = k * len(numbers)
         step = None if progress is None else (lambda done, _total, base=done_before: progress(base + done, total))
         if cache_dir is not None:
-            summary, run_counts = run_cached(run_config, Path(cache_dir), progress=step)
+            summary, run_counts = run_cached(run_config, Path(cache_dir), progress=step, frames=frames)
             counts.add(run_counts)
         else:
             summary = run_track(run_config, step, estimators=estimators, frames=frames)
         runs.append(summary)
     return KeyframeSummary(list(references), runs, counts, time.perf_counter() - start)
-
-
-class _FrameList:
-    """Frames in memory as the pair sharing sees a shot: numbered by index, digests taken once."""
-
-    def __init__(self, frames: Sequence[np.ndarray]):
-        self.frames = frames
-        self.height, self.width = frames[0].shape[:2]
-        self.source = self  # CachedEstimator reads source.frame_numbers
-        self.frame_numbers = list(range(len(frames)))
-        self._digests: dict[int, bytes] = {}
-
-    def __len__(self) -> int:
-        return len(self.frames)
-
-    def __getitem__(self, index: int) -> np.ndarray:
-        return self.frames[index]
-
-    def digest(self, index: int) -> bytes:
-        if index not in self._digests:
-            self._digests[index] = frame_digest(self.frames[index])
-        return self._digests[index]
-
-
-def track_references(
-    frames: Sequence[np.ndarray], references: list[int], spec: TrackerSpec, budget: int = DEFAULT_SHARED_BYTES
-) -> tuple[float, Iterator[tuple[int, int, PairFlow]]]:
-    """Track in memory from each of `references` (indices into frames, increasing, each once),
-    a pair two references need estimated once (SharedPairs). frames: (H, W, 3) uint8 RGB.
-
-    Returns (the tracker's occlusion threshold, an iterator of (reference, frame index,
-    PairFlow on the reference grid) in each reference's MFT order, reference by reference).
-    The references, the settings and the weights are checked before it returns.
-    """
-    parse_references(",".join(map(str, references)))
-    check_references(references, list(range(len(frames))))
-    listed = _FrameList(frames)
-    shared = SharedPairs(shared_uses(spec, references, listed.frame_numbers), budget)
-    built: dict[str, Estimator] = {}
-
-    def estimator(name: str, options: EstimatorOptions) -> Estimator:
-        if name not in built:
-            built[name] = build_estimator(name, options)
-        return CachedEstimator(shared, name, listed, built[name])  # type: ignore[arg-type]
-
-    tracker = build_tracker(spec, estimator)
-
-    def results() -> Iterator[tuple[int, int, PairFlow]]:
-        for reference in references:
-            for index, result in tracker.track(frames, reference=reference):
-                yield reference, index, result
-
-    return tracker.occlusion_threshold, results()

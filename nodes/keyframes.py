@@ -8,26 +8,23 @@ need estimated once) and outputs MFT_KEYFRAMES, a handle on those folders; the w
 each keyframe's flows one frame at a time."""
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import torch
 
 from mft_propagate.composite.composite import unpremultiply
 from mft_propagate.composite.shot import MODES
 from mft_propagate.errors import UsageError
-from mft_propagate.estimators.registry import BACKENDS
 from mft_propagate.output.frame import FlowFrame
 from mft_propagate.output.stmap import stmap_to_pixels
-from mft_propagate.tracking.build import QUALITIES
 
-from .comfy import CATEGORY, DEVICES, node_errors, output_folder, scratch_folder, torch_device, weights_dir
+from .comfy import CATEGORY, node_errors
 from .flows import FlowSequence
 from .progress import Progress
-from .source import SOURCE_TYPE, ImageBatchSource, SourceHandle
+from .source import SourceHandle
 from .tensors import paint_from_comfy
-from .track import _stem
+from .track import frames_given, track_config, tracking_inputs
 from .warp import MASK_COMFY, MASK_CONVENTIONS, _MASK_TIP
 
 KEYFRAMES_TYPE = "MFT_KEYFRAMES"
@@ -78,28 +75,12 @@ class MFTTrackKeyframes:
 
     @classmethod
     def INPUT_TYPES(cls):
-        from mft_propagate.tracking.mft import STRATEGIES
-
-        return {
-            "required": {
-                "references": ("STRING", {"default": "0", "tooltip": "source frame numbers of the keyframes, increasing, e.g. 0,80 (an IMAGE batch: first_frame_number + position in the batch)"}),
-                "backend": (sorted(BACKENDS), {"default": "classical", "tooltip": "classical and classical-wide need no weights; raft, roma, dkm look for theirs in ComfyUI's models/mft_propagate folder first"}),
-                "device": (list(DEVICES), {"default": "auto", "tooltip": "auto: ComfyUI's device (honours --cpu); or cpu, cuda, mps"}),
-                "strategy": (list(STRATEGIES), {"default": "mft", "tooltip": "mft: logarithmic frame gaps; direct: reference to each frame; chain: consecutive flows"}),
-            },
-            "optional": {
-                "source": (SOURCE_TYPE, {"tooltip": "the shot from MFT Load Frames, decoded on demand (use this for long shots)"}),
-                "images": ("IMAGE", {"tooltip": "or an IMAGE batch (used when no source is connected)"}),
-                "quality": (list(QUALITIES), {"default": "standard", "tooltip": "the backend's preset: draft (fastest), standard, best (slowest)"}),
-                "scale": ("FLOAT", {"default": 1.0, "min": 0.05, "max": 1.0, "step": 0.05, "tooltip": "estimate at this fraction of the resolution (faster); the flows still describe the full frame"}),
-                "precision": (["fp32", "fp16", "bf16"], {"default": "fp32", "tooltip": "network precision on a GPU (neural backends); the CPU always computes in fp32"}),
-                "occlusion_threshold": ("FLOAT", {"default": -1.0, "min": -1.0, "max": 1.0, "step": 0.01, "tooltip": "occlusion probability above which a chain is rejected; -1: the backend's published threshold"}),
-                "first_frame_number": ("INT", {"default": 0, "min": 0, "max": 10_000_000, "tooltip": "images only: source frame number of the batch's first image (numbers the EXRs and the references)"}),
-                "source_name": ("STRING", {"default": "", "tooltip": "images only: the clip the batch came from, recorded as mftPropagate/source in the EXRs; empty: 'ComfyUI IMAGE batch'"}),
-                "folder": ("STRING", {"default": "", "tooltip": "where the refNNNN folders of EXRs go: empty = ComfyUI's temp folder; a relative folder is inside ComfyUI's output folder"}),
-                "overwrite": ("BOOLEAN", {"default": False, "tooltip": "replace EXRs already in the reference folders"}),
-            },
-        }
+        return tracking_inputs(
+            {"references": ("STRING", {"default": "0", "tooltip": "source frame numbers of the keyframes, increasing, e.g. 0,80 (an IMAGE batch: first_frame_number + position in the batch)"})},
+            "images only: source frame number of the batch's first image (numbers the EXRs and the references)",
+            "where the refNNNN folders of EXRs go: empty = ComfyUI's temp folder; a relative folder is inside ComfyUI's output folder",
+            "replace EXRs already in the reference folders",
+        )
 
     RETURN_TYPES = (KEYFRAMES_TYPE,)
     RETURN_NAMES = ("keyframes",)
@@ -127,72 +108,21 @@ class MFTTrackKeyframes:
     ):
         from mft_propagate.keyframes import run_references
         from mft_propagate.output.references import check_references, parse_references
-        from mft_propagate.pipeline import TrackConfig
 
         with node_errors():
-            if source is None and images is None:
-                raise UsageError("MFT Track From Several Keyframes needs frames; connect source (from MFT Load Frames) or images.")
+            batch, numbers, where = frames_given(source, images, first_frame_number, source_name, "MFT Track From Several Keyframes")
             try:
                 chosen = parse_references(references)
             except UsageError as exc:  # the library's sentence names --ref; this input is `references`
                 raise UsageError(str(exc).replace("--ref", "references")) from None
-            batch = None
-            if source is not None:
-                numbers, where = list(source.frame_numbers), source.path
-            else:
-                batch = ImageBatchSource(images, first_frame_number, source_name, _stem(source_name))
-                numbers, where = batch.frame_numbers, batch.path
             check_references(chosen, numbers)  # before any folder is made
-            chosen_device = torch_device(device)
-            config = TrackConfig(
-                source=where,
-                reference=chosen[0],
-                out_dir=output_folder(folder) if folder.strip() else scratch_folder("mft-keyframes-"),
-                backend=backend,
-                quality=quality,
-                frames=source.frames if source is not None else None,
-                scale=float(scale),
-                device=chosen_device,
-                precision=precision,
-                weights_dir=weights_dir(backend),
-                occlusion_threshold=None if occlusion_threshold < 0 else float(occlusion_threshold),
-                strategy=strategy,
-                overwrite=overwrite,
+            config = track_config(
+                where, chosen[0], folder, "mft-keyframes-", source,
+                backend, quality, scale, device, precision, occlusion_threshold, strategy, overwrite,
             )
-            progress = Progress(len(numbers) * len(chosen))
-            if batch is None:
-                run_references(config, chosen, progress=progress)  # what `--ref 0,80` runs
-            else:
-                _run_references_on(batch, config, chosen, progress)
+            # what `--ref 0,80` runs; an IMAGE batch is the already open source
+            run_references(config, chosen, progress=Progress(len(numbers) * len(chosen)), source=batch)
             return (KeyframeSequences.open(config.out_dir, chosen),)
-
-
-def _run_references_on(source: ImageBatchSource, config, references: list[int], progress: Callable[[int, int], None]) -> None:
-    """mft_propagate.keyframes.run_references (pairs shared in memory) over a frame source
-    that is already open, an IMAGE batch, which run_references cannot open from a path: the
-    same runs, estimators and SharedPairs, all references reading one ScaledFrames."""
-    from mft_propagate.estimators.registry import build_estimator
-    from mft_propagate.pipeline.pairs import CachedEstimator, PairCounts
-    from mft_propagate.keyframes import DEFAULT_SHARED_BYTES, SharedPairs, shared_uses
-    from mft_propagate.output.references import reference_folder
-    from mft_propagate.pipeline import run_track, shot_frames
-
-    numbers = list(source.frame_numbers)
-    frames = shot_frames(source, config)
-    total = len(numbers) * len(references)
-    shared = SharedPairs(shared_uses(config, references, numbers), DEFAULT_SHARED_BYTES)
-    counts = PairCounts()
-    built = {}
-
-    def estimators(name, options, run_frames):
-        if name not in built:  # one estimator (and its weights) for all references
-            built[name] = build_estimator(name, options)
-        return CachedEstimator(shared, name, run_frames, built[name], counts)
-
-    for k, reference in enumerate(references):
-        run_config = replace(config, reference=reference, out_dir=reference_folder(config.out_dir, reference))
-        step = lambda done, _total, base=k * len(numbers): progress(base + done, total)  # noqa: E731
-        run_track(run_config, step, estimators=estimators, frames=frames)
 
 
 class _SmoothedFrames:

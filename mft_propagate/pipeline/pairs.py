@@ -166,14 +166,19 @@ class CachedEstimator:
 
 
 def run_cached(
-    config: TrackConfig, cache_dir: Path, progress: Callable[[int, int], None] | None = None
+    config: TrackConfig,
+    cache_dir: Path,
+    progress: Callable[[int, int], None] | None = None,
+    frames: ScaledFrames | None = None,
 ) -> tuple[TrackSummary, PairCounts]:
     """The single-process run over a pair cache (the main command's --resume / --cache): pairs
     found in cache_dir are reused, the others estimated and stored as they are computed, so a
     run killed at any moment and started again recomputes nothing it had finished; temporary
     files of killed writers are removed. With config.resume, complete EXRs already in the
     output folder are kept as they are when made with the same settings from the same frames.
-    The cache is created only once the run's settings and weights have been checked."""
+    The cache is created only once the run's settings and weights have been checked. frames:
+    as run_track's (the cache's fingerprint still reads config.source, which must name the
+    shot on disk)."""
     counts = PairCounts()
     cache: PairCache | None = None
 
@@ -186,7 +191,7 @@ def run_cached(
                 remove_stale_temporaries(cache.folder / backend)
         return CachedEstimator(cache, name, frames, inner, counts)
 
-    return run_track(config, progress, estimators=cached), counts
+    return run_track(config, progress, estimators=cached, frames=frames), counts
 
 
 def default_cache(out_dir: Path) -> Path:
