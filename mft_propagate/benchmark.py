@@ -20,6 +20,10 @@ import av
 
 from .errors import UsageError
 from .evaluation.scenes import SceneConfig, render_frames
+from .output.frame import LAYERS
+
+# --layers of a run that writes every layer, as the figures record it.
+ALL_LAYERS = ",".join(LAYERS)
 
 
 @dataclass
@@ -38,7 +42,7 @@ class RunFigures:
     quality: str = "standard"
     scale: float = 1.0
     compression: str = "zip"
-    layers: str = "flow,occlusion,variance,stmap"
+    layers: str = ALL_LAYERS
     cpu_seconds: float = 0.0
     writing_cpu_seconds: float = 0.0
     mb_per_frame: float = 0.0
@@ -71,7 +75,7 @@ def measure(
     frames: str | None = None,
     quality: str = "standard",
     compression: str = "zip",
-    layers: str = "flow,occlusion,variance,stmap",
+    layers: str = ALL_LAYERS,
 ) -> RunFigures:
     """Run the main job in a child process and collect its figures."""
     command = [sys.executable, "-m", "mft_propagate.benchmark", str(source), str(out_dir), backend, str(int(overlap)), str(scale), quality, compression, layers]
@@ -142,7 +146,7 @@ def format_runs(runs: list[RunFigures]) -> str:
     ]
     for r in runs:
         s = r.stages
-        output = r.compression if r.layers == "flow,occlusion,variance,stmap" else f"{r.compression} {r.layers}"
+        output = r.compression if r.layers == ALL_LAYERS else f"{r.compression} {r.layers}"
         lines.append(
             f"{r.backend:<16}{r.quality:<10}{r.scale:>6g} {'on' if r.overlap else 'off':<9}{output:<12}{r.frames:>7}{r.frames_per_second:>10.2f}"
             f"{s['decode']:>9.1f}{s['estimation']:>10.1f}{s['chaining']:>8.1f}{s['writing']:>8.1f}"
@@ -162,7 +166,7 @@ def run_benchmark(
     compare_overlap: bool = True,
     report=print,
     qualities: Sequence[str] = ("standard",),
-    outputs: Sequence[tuple[str, str]] = (("zip", "flow,occlusion,variance,stmap"),),
+    outputs: Sequence[tuple[str, str]] = (("zip", ALL_LAYERS),),
 ) -> dict:
     """Speed per backend, quality and scale (overlap on, and off for comparison), measured side
     by side in one run, and peak memory against shot length for the first backend (on the

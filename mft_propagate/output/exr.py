@@ -27,7 +27,7 @@ from ..errors import UsageError, one_line
 from ..integrity import incompleteness
 from ..types import PairFlow
 from .atomic import atomic_write
-from .frame import FlowFrame, FrameInfo
+from .frame import LAYERS, FlowFrame, FrameInfo, layer_names
 
 PREFIX = "mftPropagate/"
 CHANNELS: dict[str, type] = {
@@ -38,14 +38,6 @@ CHANNELS: dict[str, type] = {
     "stmap.R": np.float32,
     "stmap.G": np.float32,
     "stmap.A": np.float16,
-}
-# The layers a run can write (--layers), by their channels. The ensemble's channel goes with
-# the flow it explains.
-LAYERS: dict[str, tuple[str, ...]] = {
-    "flow": ("flow.u", "flow.v"),
-    "occlusion": ("occlusion.Y",),
-    "variance": ("variance.Y",),
-    "stmap": ("stmap.R", "stmap.G", "stmap.A"),
 }
 # Only in an ensemble's output: 0 where tracker A supplied the position, 1 where tracker B did.
 ENSEMBLE_CHANNEL = "ensemble.source"
@@ -84,18 +76,6 @@ _KINDS = {int: "an integer", float: "a finite number", str: "a string"}
 def frame_path(out_dir: str | os.PathLike, name: str, frame_number: int) -> Path:
     """OUT/<name>.<frame>.exr with the frame number zero-padded to at least 4 digits."""
     return Path(out_dir) / f"{name}.{frame_number:04d}.exr"
-
-
-def layer_names(text: str | None) -> tuple[str, ...]:
-    """The layers of a comma-separated list (None: all of LAYERS), in LAYERS order; UsageError
-    for an unknown or empty list."""
-    if text is None:
-        return tuple(LAYERS)
-    names = {name.strip() for name in text.split(",") if name.strip()}
-    unknown = sorted(names - set(LAYERS))
-    if unknown or not names:
-        raise UsageError(f"--layers '{text}' must list some of: {', '.join(LAYERS)}.")
-    return tuple(name for name in LAYERS if name in names)
 
 
 def _header(frame: FlowFrame, compression: str) -> dict:

@@ -7,9 +7,31 @@ from typing import Any
 import torch
 
 from .. import __version__
+from ..errors import UsageError
 from ..types import PairFlow
 from .resample import labels_to_grid, to_source_resolution
 from .stmap import compute_stmap
+
+# The layers a run can write (--layers), by their channels. The ensemble's channel goes with
+# the flow it explains.
+LAYERS: dict[str, tuple[str, ...]] = {
+    "flow": ("flow.u", "flow.v"),
+    "occlusion": ("occlusion.Y",),
+    "variance": ("variance.Y",),
+    "stmap": ("stmap.R", "stmap.G", "stmap.A"),
+}
+
+
+def layer_names(text: str | None) -> tuple[str, ...]:
+    """The layers of a comma-separated list (None: all of LAYERS), in LAYERS order; UsageError
+    for an unknown or empty list."""
+    if text is None:
+        return tuple(LAYERS)
+    names = {name.strip() for name in text.split(",") if name.strip()}
+    unknown = sorted(names - set(LAYERS))
+    if unknown or not names:
+        raise UsageError(f"--layers '{text}' must list some of: {', '.join(LAYERS)}.")
+    return tuple(name for name in LAYERS if name in names)
 
 
 @dataclass
@@ -86,8 +108,6 @@ class FlowFrame:
         """The frame to write for an MFT result, on the CPU: the result brought to the output
         grid `size` = (H, W) (None: the result's own) and the STMap layer, each computed only
         when info.layers asks for it (on the result's device)."""
-        from .exr import layer_names  # exr imports this module
-
         layers = layer_names(info.layers)
         size = tuple(size) if size is not None else (result.height, result.width)
         stmap = alpha = None

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import threading
 import time
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import cv2
 import numpy as np
@@ -14,6 +14,9 @@ from ..errors import UsageError
 from ..frames import FrameSource
 from ..frames.base import frame_digest
 from ..lru import LRUCache
+
+if TYPE_CHECKING:  # config imports this module
+    from .config import TrackConfig
 
 # Frames smaller than this on either side (after --scale) give optical flow nothing to work on,
 # and OpenCV's DIS fails or crashes on them.
@@ -87,8 +90,8 @@ class ScaledFrames(Sequence[np.ndarray]):
         return known
 
 
-def shot_frames(source: FrameSource, config) -> ScaledFrames:
-    """The frames of `source` on the grid the tracker of `config` (a TrackConfig) works on:
+def shot_frames(source: FrameSource, config: TrackConfig) -> ScaledFrames:
+    """The frames of `source` on the grid the tracker of `config` works on:
     --scale, and the working grid of its backends (TrackerSpec.working_side)."""
     return ScaledFrames(source, config.scale, config.tracker_spec().working_side())
 
