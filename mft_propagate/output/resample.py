@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import math
 
+import cv2
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -10,8 +12,24 @@ from ..coordinates import outside
 from ..types import PairFlow
 
 
+def upsample(planes: torch.Tensor, height: int, width: int) -> torch.Tensor:
+    """Planes (C, h, w) float32 (any device) resampled bilinearly to (C, height, width) float32
+    on the CPU, pixel centres mapping as torch's align_corners=False (the coordinates
+    module's convention), edges held.
+
+    OpenCV's resampling, not torch's: at 4K it is several times faster and exact to float32
+    rounding (torch's single-precision source positions err by ~3e-5 of the value there).
+    """
+    small = np.ascontiguousarray(planes.detach().to("cpu", torch.float32).numpy())
+    out = np.empty((small.shape[0], height, width), np.float32)
+    for plane, target in zip(small, out):
+        cv2.resize(plane, (width, height), dst=target, interpolation=cv2.INTER_LINEAR)
+    return torch.from_numpy(out)
+
+
 def to_source_resolution(result: PairFlow, height: int, width: int) -> PairFlow:
-    """A result computed on a scaled grid, brought to the (height, width) source grid.
+    """A result computed on a scaled grid, brought to the (height, width) source grid, on the
+    CPU (the result itself when it is already there).
 
     Pixel centres map as x_src = (x_est + 0.5) / sx - 0.5 with sx = W_est / W (bilinear
     resampling with align_corners=False, the coordinates module's convention, does exactly
@@ -23,15 +41,14 @@ def to_source_resolution(result: PairFlow, height: int, width: int) -> PairFlow:
     if (h, w) == (height, width):
         return result
     sx, sy = w / width, h / height
-    stacked = torch.cat([result.flow, result.occlusion, result.sigma])[None]
-    up = F.interpolate(stacked, size=(height, width), mode="bilinear", align_corners=False)[0]
-    flow = up[:2] / torch.tensor([sx, sy], dtype=up.dtype, device=up.device)[:, None, None]
-    occlusion = up[2:3].clamp_(0.0, 1.0)
-    sigma = up[3:4] / math.sqrt(sx * sy)
-    x = torch.arange(width, dtype=flow.dtype, device=flow.device).view(1, width) + flow[0]
-    y = torch.arange(height, dtype=flow.dtype, device=flow.device).view(height, 1) + flow[1]
-    occlusion[0][outside(x, y, width, height)] = 1.0
-    return PairFlow(flow.contiguous(), occlusion, sigma.contiguous())
+    # Resampling is linear: the units change on the small grid, a fraction of the pixels.
+    scale = torch.tensor([1 / sx, 1 / sy, 1.0, 1 / math.sqrt(sx * sy)], dtype=result.flow.dtype, device=result.flow.device)
+    up = upsample(torch.cat([result.flow, result.occlusion, result.sigma]) * scale[:, None, None], height, width)
+    flow, occlusion, sigma = up[:2], up[2:3].clamp_(0.0, 1.0), up[3:4]
+    x = torch.arange(width, dtype=flow.dtype).view(1, width) + flow[0]
+    y = torch.arange(height, dtype=flow.dtype).view(height, 1) + flow[1]
+    occlusion[0].masked_fill_(outside(x, y, width, height), 1.0)
+    return PairFlow(flow, occlusion, sigma)
 
 
 def labels_to_grid(labels: torch.Tensor, height: int, width: int) -> torch.Tensor:

@@ -7,10 +7,10 @@ found by splatting each reference pixel's own coordinates to where it lands.
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 
 from ..coordinates import pixel_grid
 from ..splat import closing, fill_holes, splat, visibility
+from .resample import upsample
 
 # A reference pixel stretched by more than 3x per axis (area 9) no longer covers the frame:
 # its footprint is capped there so such areas show as partly uncovered; one compressed more
@@ -133,33 +133,33 @@ def compute_stmap(
     alpha (1, H', W') float32 in [0, 1]) on the frame grid; see reference_coordinates().
 
     size: (H', W') of the output grid when the result was tracked on a smaller one (flow and
-    occlusion (·, h, w) on the tracking grid); the inverse is found on the tracking grid and
-    resampled (coordinates_to_grid), which costs a fraction of inverting at the output size
-    and is as precise as the flow it comes from.
+    occlusion (·, h, w) on the tracking grid; the layer is then on the CPU). The inverse is
+    found on the tracking grid, at a fraction of the cost of inverting at the output size,
+    and each frame pixel's offset from its own position is resampled bilinearly and scaled,
+    as flows are (output.resample): the borders, where an edge offset is held, keep the
+    identity exact. The rule that alpha is 0 where the pixel no longer overlaps the
+    reference holds at the output size too.
     """
     coords, alpha = reference_coordinates(flow, occlusion, occlusion_threshold)
-    if size is not None and tuple(size) != tuple(coords.shape[-2:]):
-        coords = coordinates_to_grid(coords, *size)
-        alpha = _held_inside(coords, F.interpolate(alpha[None], size=size, mode="bilinear", align_corners=False)[0])
-    return pixels_to_stmap(coords), alpha
-
-
-def coordinates_to_grid(coords: torch.Tensor, height: int, width: int) -> torch.Tensor:
-    """Reference positions (2, h, w) of a frame's pixels on a (h, w) grid, in pixels of a
-    (h, w) reference, brought to a (height, width) frame and reference: each pixel's offset
-    from its own position is resampled bilinearly (so the borders, where an edge offset is
-    repeated, keep the identity exact) and scaled, as flows are (output.resample)."""
+    if size is None or tuple(size) == tuple(coords.shape[-2:]):
+        return pixels_to_stmap(coords), alpha
+    height, width = size
     h, w = coords.shape[-2:]
-    sx, sy = width / w, height / h
+    xs, ys = _axes(h, w, coords.device)
+    # Offsets in STMap units (s = (x + 0.5) / W, t = 1 - (y + 0.5) / H) before resampling,
+    # which is linear: the full-size grid is then touched once per channel.
+    offsets = torch.cat([((coords[0] - xs) / w)[None], ((coords[1] - ys) / -h)[None], alpha])
+    up = upsample(offsets, height, width)
+    big_x, big_y = _axes(height, width, up.device)
+    s, t = up[0].add_((big_x + 0.5) / width), up[1].add_(1.0 - (big_y + 0.5) / height)
+    # _held_inside's test, x in (-1, W) and y in (-1, H), read in (s, t).
+    inside = (s > -0.5 / width) & (s < 1.0 + 0.5 / width) & (t > -0.5 / height) & (t < 1.0 + 0.5 / height)
+    return up[:2], up[2:3].mul_(inside)
 
-    def grid(n: int, m: int) -> tuple[torch.Tensor, torch.Tensor]:
-        return (
-            torch.arange(m, dtype=torch.float32, device=coords.device).view(1, m),
-            torch.arange(n, dtype=torch.float32, device=coords.device).view(n, 1),
-        )
 
-    xs, ys = grid(h, w)
-    offset = torch.stack([coords[0] - xs, coords[1] - ys])
-    up = F.interpolate(offset[None], size=(height, width), mode="bilinear", align_corners=False)[0]
-    big_x, big_y = grid(height, width)
-    return torch.stack([big_x + up[0] * sx, big_y + up[1] * sy])
+def _axes(height: int, width: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """Pixel-centre x (1, width) and y (height, 1) coordinates, float32."""
+    return (
+        torch.arange(width, dtype=torch.float32, device=device).view(1, width),
+        torch.arange(height, dtype=torch.float32, device=device).view(height, 1),
+    )

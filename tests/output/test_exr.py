@@ -12,6 +12,7 @@ import torch
 
 from mft_propagate import __version__
 from mft_propagate.errors import UsageError
+from mft_propagate.output import exr
 from mft_propagate.output.exr import frame_path, read_frame, write_frame
 from mft_propagate.output.frame import FlowFrame
 
@@ -134,3 +135,23 @@ def test_reading_something_else_fails_with_a_sentence(tmp_path: Path, flow_frame
     (tmp_path / "cut.exr").write_bytes(data[: len(data) // 2])
     with pytest.raises(UsageError, match="cut.exr"):
         read_frame(tmp_path / "cut.exr")
+
+
+def test_the_zip_level_reaches_openexr_and_stays_lossless(tmp_path: Path) -> None:
+    # Values with noise in their low bits, like a resampled flow: the deflate level changes
+    # the bytes, never the pixels.
+    ys, xs = np.mgrid[0:128, 0:192]
+    noise = np.random.default_rng(0).random((128, 192)) * 1e-3
+    values = (10 * np.sin(xs / 17.0) + ys / 9.0 + noise).astype(np.float32)
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    sizes = {}
+    try:
+        for level in (9, exr.ZIP_LEVEL):
+            exr._set_zip_level(level)
+            path = tmp_path / f"level{level}.exr"
+            OpenEXR.File(header, {"x": values}).write(str(path))
+            sizes[level] = path.stat().st_size
+            assert np.array_equal(OpenEXR.File(str(path), separate_channels=True).channels()["x"].pixels, values)
+    finally:
+        exr._set_zip_level(exr.ZIP_LEVEL)
+    assert sizes[exr.ZIP_LEVEL] != sizes[9]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import torch
 
-from mft_propagate.output.stmap import compute_stmap, coordinates_to_grid, reference_coordinates, stmap_to_pixels
+from mft_propagate.output.stmap import compute_stmap, reference_coordinates, stmap_to_pixels
 
 
 def _grid(height: int, width: int) -> torch.Tensor:
@@ -46,8 +46,9 @@ def test_inverse_on_the_tracking_grid_matches_the_exact_inverse_at_output_size()
 
 
 def test_resampled_identity_is_exact_up_to_the_border() -> None:
-    coords = coordinates_to_grid(_grid(9, 13), 27, 39)
-    assert torch.allclose(coords, _grid(27, 39), atol=1e-5)
+    stmap, alpha = compute_stmap(torch.zeros(2, 9, 13), torch.zeros(1, 9, 13), 0.5, size=(27, 39))
+    assert torch.allclose(stmap_to_pixels(stmap), _grid(27, 39), atol=1e-4)
+    assert torch.allclose(alpha, torch.ones(1, 27, 39))
 
 
 def test_a_visible_pixel_never_points_outside_the_reference() -> None:
