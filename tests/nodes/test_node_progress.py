@@ -1,5 +1,6 @@
 """Long node runs report progress and honour Cancel through ComfyUI's own hooks when present
-(the stand-ins in comfyui_stub), and are silent without ComfyUI."""
+(the stand-ins in comfyui_stub), are silent without ComfyUI, and give freed memory back
+between frames."""
 from __future__ import annotations
 
 import sys
@@ -28,6 +29,14 @@ def test_progress_bar_advances_once_per_frame(comfyui, pack, tmp_path):
     (bar,) = comfyui["bars"]
     assert bar.total == 4 and bar.current == 4 and comfyui["checks"] == 4
     assert torch.allclose(alpha, torch.ones(4, 8, 8))
+
+
+def test_each_frame_gives_freed_memory_back(comfyui, pack, tmp_path, monkeypatch):
+    # the effect itself is measured in test_node_memory.py (slow) and tests/test_memory.py
+    releases = []
+    monkeypatch.setattr(sys.modules[f"{pack.__name__}.nodes.progress"], "release_freed_memory", lambda: releases.append(1))
+    run_node(pack, "MFTWarp", flows=_still_flows(pack, tmp_path / "f"), mode="flow", mask=torch.zeros(1, 8, 8))
+    assert len(releases) == 4
 
 
 def test_cancel_stops_the_run(comfyui, pack, tmp_path):
