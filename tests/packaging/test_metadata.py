@@ -47,9 +47,12 @@ def test_license_classifiers_urls_and_the_comfy_registry_section(project):
     assert "BSD 3-Clause License" in (REPOSITORY / "LICENSE").read_text()
     # PEP 639: a license expression and license classifiers do not go together
     assert meta["classifiers"] and not [c for c in meta["classifiers"] if c.startswith("License ::")]
-    assert meta["urls"]["Repository"].startswith("https://")
+    # addresses only once the publisher has real ones (pyproject.toml's comments); none invented
+    assert all(url.startswith("https://") for url in meta.get("urls", {}).values())
     comfy = project["tool"]["comfy"]
-    assert all(isinstance(comfy[key], str) and comfy[key] for key in ("PublisherId", "DisplayName", "Icon"))
+    assert isinstance(comfy["DisplayName"], str) and comfy["DisplayName"]
+    assert all(isinstance(comfy[key], str) for key in ("PublisherId", "Icon"))
+    assert (REPOSITORY / "docs" / "icon.png").is_file()  # what Icon will point at
     # the registry's node id rules: alphanumerics, '-', '_', '.', not starting with a digit
     assert meta["name"][0].isalpha() and all(c.isalnum() or c in "-_." for c in meta["name"])
 
