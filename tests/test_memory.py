@@ -3,6 +3,7 @@ buffers mapped on their own, so freeing one returns it at once) and the nodes' r
 freed pages between frames inside a host process whose allocator settings are not ours."""
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -50,7 +51,11 @@ print(start, peak, rss())
 def _run(way: str) -> tuple[float, float, float]:
     """(start, peak, after freeing) resident MiB of SCRIPT run `way` (none, mallopt, trim)."""
     module = Path(mft_propagate.memory.__file__)
-    out = subprocess.run([sys.executable, "-c", SCRIPT, str(module), way], capture_output=True, text=True, check=True).stdout.split()
+    # glibc's allocator variables left out: Dask's Nanny (the farm tests) puts
+    # MALLOC_TRIM_THRESHOLD_ into this process's environment, and any of them fixes the mmap
+    # threshold, so that the 8 MB buffers would be mapped on their own whatever `way` does.
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MALLOC_", "GLIBC_TUNABLES"))}
+    out = subprocess.run([sys.executable, "-c", SCRIPT, str(module), way], capture_output=True, text=True, check=True, env=env).stdout.split()
     start, peak, after = (float(v) for v in out)
     assert peak - start > 300  # the buffers were really touched
     return start, peak, after
