@@ -4,14 +4,17 @@ SIFT matches over the whole frame (ratio test, mutual check) are densified by lo
 models: one per cell of a regular grid, fitted with RANSAC to the matches near the cell and
 blended smoothly across cells. DIS refines that model flow to subpixel precision, so large
 motions that defeat coarse-to-fine flow alone are still found, and per region it competes
-with plain DIS flow (better on small non-rigid motion); the one that aligns the images
+with plain DIS flow (better on small non-rigid motion), both at DIS's finest pyramid level
+as in the classical backend; the one that aligns the images
 better wins. The certainty rho in [0, 1] is the product of the local density of matches that
 agree with a model, the photometric agreement (local normalised cross-correlation of the
 source with the warped target) and the closeness of the flow to the matches' model.
 
 In MFT it behaves like the paper's dense matchers (RoMa, DKM): occlusion = 1 - rho,
-sigma**2 = 0 where rho > theta_rho else 1000, occlusion threshold 0.95. It is meant to be
-accurate where it is certain and to be ensembled with a flow backend for the occlusion.
+sigma**2 = 1000 where rho <= theta_rho, occlusion threshold 0.95; but where it is certain its
+sigma is `certain_sigma` (CERTAIN_SIGMA px), not 0: unlike RoMa's, its certain positions are
+not more precise than the classical backend's, so in an ensemble (tracking/ensemble.py,
+'selective') it gives a pixel its position only where the flow tracker is less sure than that.
 """
 from __future__ import annotations
 
@@ -34,8 +37,15 @@ from .settings import parse_settings
 
 OCCLUSION_THRESHOLD = 0.95
 
-# --quality presets (settings by name; 'standard' is WideConfig's defaults): the working grid.
-QUALITY = {"draft": {"max_side": 640}, "standard": {}, "best": {"max_side": 1920}}
+# The sigma of a certain flow, pixels. Its certain positions are off by a median 0.09 px but
+# by 6 px RMS (outliers the certainty does not see; the development scenes), and they beat the
+# classical backend's only where that one's sigma exceeds about 1-2 px: at 2 px the ensemble
+# takes classical-wide's position on 1 % of the pixels (dev scenes) and loses nothing.
+CERTAIN_SIGMA = 2.0
+
+# --quality presets (settings by name; 'standard' is WideConfig's defaults): the working grid;
+# draft also refines one pyramid level coarser (~4x cheaper DIS), as the classical backend's.
+QUALITY = {"draft": {"max_side": 640, "finest_scale": 1}, "standard": {}, "best": {"max_side": 1920}}
 
 
 @dataclass
@@ -54,8 +64,14 @@ class WideConfig:
     ncc_floor: NCC at or below which a match is certainly wrong (rho 0); rho grows linearly to 1 at NCC 1.
     refine: DIS preset ('ultrafast' | 'fast' | 'medium') of the refinements that compete with
         each other per pixel (from the matches' model, and plain), or 'none' (the model alone).
+    finest_scale: DIS's finest pyramid level of those refinements, 0 = the internal grid itself
+        (as the classical backend: sub-pixel precision on real texture; -1: the preset's own, 1
+        for medium, patches on a grid of half the resolution).
     residual_scale: distance of the flow from the matches' model at which rho drops by 1/e.
-    theta_rho: certainty above which the flow counts as exact for MFT (sigma 0), else sigma**2 = 1000.
+    theta_rho: certainty above which the flow counts as certain for MFT (sigma certain_sigma),
+        else sigma**2 = 1000.
+    certain_sigma: sigma (pixels of the input frames) of a certain flow. Not the dense matchers'
+        0: a SIFT-densified match is not exact (see CERTAIN_SIGMA).
     """
 
     max_side: int = 960
@@ -69,16 +85,22 @@ class WideConfig:
     ncc_window: int = 9
     ncc_floor: float = 0.3
     refine: str = "medium"
+    finest_scale: int = 0
     residual_scale: float = 6.0
     theta_rho: float = 0.5
+    certain_sigma: float = CERTAIN_SIGMA
 
     def __post_init__(self) -> None:
         if self.refine not in REFINE_PRESETS:
             raise UsageError(f"classical-wide refine '{self.refine}' is unknown; use one of: {', '.join(REFINE_PRESETS)}.")
+        if self.certain_sigma < 0:
+            raise UsageError(f"classical-wide certain_sigma {self.certain_sigma} must be a standard deviation, 0 or more.")
         if not 0.0 <= self.theta_rho <= 1.0:
             raise UsageError(f"classical-wide theta_rho {self.theta_rho} must be a certainty between 0 and 1.")
         if self.max_side < 32 or self.cell < 8 or self.min_matches < 3 or self.features < 8:
             raise UsageError("classical-wide needs max_side >= 32, cell >= 8, min_matches >= 3 and features >= 8.")
+        if not -1 <= self.finest_scale <= 4:
+            raise UsageError(f"classical-wide finest_scale {self.finest_scale} must be -1 (the preset's) or 0..4.")
         if not 0.0 < self.ratio <= 1.0 or not -1.0 <= self.ncc_floor < 1.0:
             raise UsageError("classical-wide ratio must be in (0, 1] and ncc_floor in [-1, 1).")
 
@@ -180,7 +202,7 @@ class WideEstimator:
         self.config = config or WideConfig()
         self.device = resolve_device(device)
         preset = REFINE_PRESETS[self.config.refine]
-        self._flow = DenseFlow(preset) if preset is not None else None
+        self._flow = DenseFlow(preset, finest_scale=self.config.finest_scale) if preset is not None else None
         self._frames: LRUCache[int, _Frame] = LRUCache(PREPARED_FRAMES)
 
     def __call__(self, source: np.ndarray, target: np.ndarray) -> PairFlow:
@@ -241,7 +263,7 @@ class WideEstimator:
         scale = np.array([shape[1] / source.size[1], shape[0] / source.size[0]], np.float32)
         flow = resize_to(flow, source.size) / scale
         rho_t = torch.from_numpy(np.clip(resize_to(rho.astype(np.float32), source.size), 0.0, 1.0))[None]
-        occlusion, sigma = certainty_to_mft(rho_t, c.theta_rho)
+        occlusion, sigma = certainty_to_mft(rho_t, c.theta_rho, c.certain_sigma)
         pair = to_pair_flow(flow, occlusion[0].numpy(), sigma[0].numpy(), self.device)
         return pair, rho_t.to(self.device)
 

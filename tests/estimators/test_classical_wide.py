@@ -80,7 +80,7 @@ def test_mft_outputs_follow_the_dense_matcher_rule(result):
     pair, rho = result
     assert torch.allclose(pair.occlusion, 1.0 - rho)
     certain = rho > WideConfig().theta_rho
-    assert torch.all(pair.sigma[certain] == 0.0)
+    assert torch.all(pair.sigma[certain] == WideConfig().certain_sigma)
     assert torch.allclose(pair.sigma[~certain], torch.tensor(math.sqrt(1000.0)))
     assert pair.flow.shape == (2, H, W) and pair.flow.dtype == torch.float32
 

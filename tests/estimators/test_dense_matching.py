@@ -80,6 +80,12 @@ def test_certainty_to_mft_applies_the_threshold_strictly():
     assert occlusion.shape == sigma.shape == rho.shape
 
 
+def test_certainty_to_mft_gives_certain_flows_their_stated_sigma():
+    rho = torch.tensor([0.2, 0.9])
+    _, sigma = certainty_to_mft(rho, theta_rho=0.5, certain_sigma=2.0)
+    assert torch.allclose(sigma, torch.tensor([math.sqrt(1000.0), 2.0]))
+
+
 def test_preprocess_normalises_with_imagenet_statistics():
     mean_rgb = np.round(np.array(IMAGENET_MEAN) * 255).astype(np.uint8)
     image = np.broadcast_to(mean_rgb, (10, 14, 3)).copy()

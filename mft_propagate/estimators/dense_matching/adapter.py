@@ -76,16 +76,17 @@ def warp_to_flow(
     return flow, rho
 
 
-def certainty_to_mft(certainty: torch.Tensor, theta_rho: float) -> tuple[torch.Tensor, torch.Tensor]:
+def certainty_to_mft(certainty: torch.Tensor, theta_rho: float, certain_sigma: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
     """Occlusion and sigma for MFT from a matcher's certainty rho (any shape, values in [0, 1]).
 
-    occlusion = 1 - rho; sigma**2 = 0 where rho > theta_rho, else UNCERTAIN_VARIANCE (pixels**2).
-    Returns (occlusion, sigma), both shaped like `certainty`.
+    occlusion = 1 - rho; sigma = certain_sigma (pixels; the paper's 0 by default) where
+    rho > theta_rho, else sqrt(UNCERTAIN_VARIANCE). Returns (occlusion, sigma), both shaped
+    like `certainty`.
     """
     occlusion = (1.0 - certainty).clamp(0.0, 1.0)
     sigma = torch.where(
         certainty > theta_rho,
-        torch.zeros_like(certainty),
+        torch.full_like(certainty, certain_sigma),
         torch.full_like(certainty, math.sqrt(UNCERTAIN_VARIANCE)),
     )
     return occlusion, sigma
