@@ -72,7 +72,7 @@ def add_tracking_options(parser: argparse.ArgumentParser, frames_help: str = "tr
     parser.add_argument(
         "--ensemble-strategy",
         default="selective",
-        help="selective (B's position where B sees the pixel, else A's; A's occlusion; default), position-b, a, b",
+        help="selective (B's position where B sees the pixel and its sigma is below A's, else A's; A's occlusion; default), position-b, a, b",
     )
     parser.add_argument("--occlusion-threshold", type=float, metavar="P", help="occlusion probability above which a chain is rejected (default: the backend's)")
     parser.add_argument(

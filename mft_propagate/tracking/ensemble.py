@@ -6,9 +6,16 @@ for position where it is sure (published: MFT-RoMa). The strategies, by the pape
     'a'          (1) position and occlusion from A
     'b'          (2) position and occlusion from B
     'position-b' (3) position from B, occlusion from A
-    'selective'  (4) position from B where B says visible, else from A; occlusion from A
-                     (the paper's best, the default)
+    'selective'  (4) position from B where B says visible and is the more certain of the two
+                     (lower sigma), else from A; occlusion from A (the paper's best, the default)
 The sigma travels with the position it describes.
+
+'selective' compares sigmas because B's "visible" alone does not say that its position is
+better than A's. For the paper's MFT-RoMa the two readings agree wherever its chain is
+certain (sigma 0 beats any flow's sigma); where a visible chain has an uncertain link (sigma
+at least sqrt(1000) px), A keeps the pixel unless it is even less sure. A B whose certain
+positions are not exact (classical-wide) states their error as its sigma, so that it takes
+only the pixels where A is less precise than that.
 """
 from __future__ import annotations
 
@@ -41,7 +48,7 @@ def combine(a: PairFlow, b: PairFlow, b_threshold: float, strategy: str = "selec
     """One frame's combination of tracker A's and tracker B's results on the reference grid.
 
     b_threshold: tracker B's occlusion threshold; 'selective' takes B's position where
-    b.occlusion <= b_threshold (B says visible).
+    b.occlusion <= b_threshold (B says visible) and b.sigma < a.sigma (ties go to A).
     """
     if strategy not in STRATEGIES:
         raise ValueError(f"unknown ensemble strategy {strategy!r}; expected one of {STRATEGIES}")
@@ -50,7 +57,7 @@ def combine(a: PairFlow, b: PairFlow, b_threshold: float, strategy: str = "selec
     elif strategy in ("b", "position-b"):
         use_b = torch.ones_like(a.occlusion, dtype=torch.bool)
     else:
-        use_b = b.occlusion <= b_threshold
+        use_b = (b.occlusion <= b_threshold) & (b.sigma < a.sigma)
     occlusion = b.occlusion if strategy == "b" else a.occlusion
     return EnsembleFlow(
         flow=torch.where(use_b, b.flow, a.flow),

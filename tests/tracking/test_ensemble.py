@@ -45,19 +45,37 @@ def test_position_b_keeps_a_occlusion(pair):
     assert torch.equal(out.occlusion, a.occlusion)
 
 
-def test_selective_uses_b_only_where_b_sees_the_pixel(pair):
-    a, b = pair
+def test_selective_uses_b_only_where_b_sees_the_pixel_and_is_more_certain():
+    # A: flow 1, sigma 0.5 in column 0, 3.0 in columns 1 and 2; B: flow 5, sigma 2.0, visible in
+    # row 0 only. B wins where it is visible and its sigma is below A's: row 0, columns 1 and 2.
+    a = _constant(1.0, torch.zeros(2, 3), 3.0)
+    a.sigma[..., 0] = 0.5
+    b = _constant(5.0, torch.tensor([[0.5, 0.5, 0.5], [0.99, 0.99, 0.99]]), 2.0)
     out = combine(a, b, B_THRESHOLD, "selective")
-    assert torch.equal(out.flow[0, 0], torch.full((3,), 5.0))  # row 0: B visible
-    assert torch.equal(out.flow[0, 1], torch.full((3,), 1.0))  # row 1: B hidden -> A
-    assert torch.equal(out.sigma[0, 0], torch.full((3,), 2.0)) and torch.equal(out.sigma[0, 1], torch.full((3,), 0.1))
+    expected = torch.tensor([[0.0, 1, 1], [0, 0, 0]])
+    assert torch.equal(out.position_source[0], expected)
+    assert torch.equal(out.flow[0], 1.0 + 4.0 * expected) and torch.equal(out.flow[1], torch.zeros(2, 3))
+    assert torch.equal(out.sigma[0], torch.where(expected > 0, 2.0, a.sigma[0]))
     assert torch.equal(out.occlusion, a.occlusion)
+
+
+def test_selective_takes_a_certain_dense_match_wherever_it_is_visible(pair):
+    # A dense matcher's certain chain has sigma 0 (the paper's MFT-RoMa): the paper's rule.
+    a, b = pair
+    b.sigma.zero_()
+    out = combine(a, b, B_THRESHOLD, "selective")
     assert torch.equal(out.position_source[0], torch.tensor([[1.0, 1, 1], [0, 0, 0]]))
+
+
+def test_selective_ties_go_to_a():
+    a = _constant(1.0, torch.zeros(1, 2), 2.0)
+    b = _constant(5.0, torch.zeros(1, 2), 2.0)
+    assert combine(a, b, B_THRESHOLD, "selective").flow[0].max() == 1.0
 
 
 def test_selective_threshold_is_inclusive_of_visible():
     a = _constant(1.0, torch.zeros(1, 2), 0.1)
-    b = _constant(5.0, torch.tensor([[B_THRESHOLD, B_THRESHOLD + 1e-3]]), 2.0)
+    b = _constant(5.0, torch.tensor([[B_THRESHOLD, B_THRESHOLD + 1e-3]]), 0.0)
     out = combine(a, b, B_THRESHOLD, "selective")
     assert out.flow[0, 0].tolist() == [5.0, 1.0]
 
