@@ -2,7 +2,9 @@
 imports the neural networks."""
 from __future__ import annotations
 
+import dataclasses
 import importlib
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -69,6 +71,14 @@ def occlusion_threshold(name: str) -> float:
 def setting_names(name: str) -> list[str]:
     """The settings a backend takes in EstimatorOptions.extra, sorted (its SETTINGS' fields)."""
     return settings.setting_names(_module(name).SETTINGS)
+
+
+def effective_settings(name: str, options: EstimatorOptions) -> dict[str, Any]:
+    """Every setting the backend is built with from `options` (its defaults with options.extra
+    on top), by name, as JSON values: what the output headers and the pair cache record, so
+    that a changed default is never taken for the same settings. UsageError as parse_settings."""
+    parsed = settings.parse_settings(_module(name).SETTINGS, options.extra, name)
+    return json.loads(json.dumps(dataclasses.asdict(parsed), default=str))
 
 
 def quality_settings(name: str, quality: str) -> dict[str, Any]:

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from ..estimators.registry import EstimatorOptions
+from ..estimators.registry import EstimatorOptions, effective_settings
 from ..frames import FrameSource
 from ..output.exr import LAYERS
 from ..output.frame import FrameInfo
@@ -103,7 +103,7 @@ def run_info(config: TrackConfig, spec: TrackerSpec, source: FrameSource, refere
     and content_digest): every setting that changes the output."""
     numbers = source.frame_numbers
     number = int(numbers[reference])
-    settings = {name: spec.member_options(name).extra for name in dict.fromkeys(spec.members)}
+    settings = {name: effective_settings(name, spec.member_options(name)) for name in dict.fromkeys(spec.members)}
     return FrameInfo(
         frame=number,
         reference_frame=number,

@@ -14,7 +14,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..errors import UsageError
-from ..estimators.registry import EstimatorOptions, build_estimator
+from ..estimators.registry import EstimatorOptions, build_estimator, effective_settings
 from ..frames import FrameSource, open_source
 from ..output.atomic import remove_stale_temporaries
 from ..types import Estimator, PairFlow
@@ -74,8 +74,8 @@ def fingerprint(config: TrackConfig, source: FrameSource) -> dict:
         "first_frame": int(source.frame_numbers[0]),
         "size": [source.width, source.height],
         "backends": member_backends(config),
-        # each backend's settings as built: its quality preset with the user's options on top
-        "settings": {name: spec.member_options(name).extra for name in spec.members},
+        # each backend's settings as built: its defaults, its quality preset, the user's options
+        "settings": {name: effective_settings(name, spec.member_options(name)) for name in spec.members},
         "precision": config.precision,
         "scale": config.scale,
     }

@@ -19,6 +19,8 @@ import pytest
 import torch
 from test_track import _assert_one_sentence, _run, _write_video
 
+from mft_propagate.estimators.classical import ClassicalConfig
+from mft_propagate.estimators.registry import setting_names
 from mft_propagate.evaluation.scenes import SceneConfig, generate_scene
 from mft_propagate.pipeline.pair_cache import PairCache
 from mft_propagate.frames import open_source
@@ -147,7 +149,10 @@ def test_the_header_records_every_setting_that_changes_the_output(clip: Path, tm
     assert _run(args + ["--occlusion-threshold", "0.4", "--backend-option", "fb_tolerance=2"], capsys)[0] == 0
     info, _ = read_header(out / "shot.0005.exr")
     assert (info.quality, info.strategy, info.scale, info.occlusion_threshold, info.frame_range) == ("draft", "chain", 0.75, 0.4, "1-6")
-    assert json.loads(info.backend_settings) == {"classical": {"finest_scale": 1, "fb_tolerance": 2}}
+    # The preset's and the user's settings, and the defaults too: a changed default is a change.
+    recorded = json.loads(info.backend_settings)["classical"]
+    assert (recorded["finest_scale"], recorded["fb_tolerance"]) == (1, 2.0)
+    assert recorded["sharpness"] == ClassicalConfig().sharpness and set(recorded) == set(setting_names("classical"))
     assert info.precision == "fp32" and len(info.content_digest) == 32
     assert info.content_digest != read_header(out / "shot.0004.exr")[0].content_digest
 
@@ -170,6 +175,16 @@ def test_resume_with_other_settings_is_refused(clip: Path, tmp_path: Path, capsy
     assert code == 2
     _assert_one_sentence(err, named)
     assert {p: p.stat().st_mtime_ns for p in out.glob("*.exr")} == written
+
+
+def test_an_option_equal_to_its_default_is_the_same_run(clip: Path, tmp_path: Path, capsys) -> None:
+    # The header records the settings the backend was built with, not how they were spelled.
+    out = tmp_path / "flows"
+    assert _run([clip, "--out", out, "--resume"], capsys)[0] == 0
+    same = f"sharpness={ClassicalConfig().sharpness}"
+    code, printed, _ = _run_out([clip, "--out", out, "--resume", "--backend-option", same], capsys)
+    computed, _, written, kept = _pairs_line(printed)
+    assert code == 0 and (computed, written, kept) == (0, 0, N_FRAMES)
 
 
 def test_resume_with_overwrite_recomputes_frames_of_other_settings(clip: Path, tmp_path: Path, capsys) -> None:
