@@ -28,6 +28,7 @@ from ..types import PairFlow
 from .classical_common import (
     DenseFlow,
     PREPARED_FRAMES,
+    check_finest_scale,
     lands_outside,
     pixel_grid,
     prepared,
@@ -123,8 +124,7 @@ class ClassicalConfig:
             raise UsageError(f"classical preset '{self.preset}' is unknown; use one of: {', '.join(PRESETS)}.")
         if self.max_side < 16:
             raise UsageError(f"classical max_side {self.max_side} is too small; use 16 or more.")
-        if not -1 <= self.finest_scale <= 4:
-            raise UsageError(f"classical finest_scale {self.finest_scale} must be -1 (the preset's) or 0..4.")
+        check_finest_scale(self.finest_scale, "classical")
         if not (self.patch_stride == -1 or 1 <= self.patch_stride < 8):  # DIS patches are 8 px wide
             raise UsageError(f"classical patch_stride {self.patch_stride} must be -1 (the preset's) or 1..7.")
         if self.fb_tolerance <= 0 or self.photometric_tolerance <= 0 or self.window < 1:

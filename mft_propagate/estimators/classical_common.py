@@ -58,6 +58,13 @@ class DenseFlow:
         return self._dis.calc(source, target, start)
 
 
+def check_finest_scale(value: int, backend: str) -> None:
+    """UsageError unless `value` is a DIS finest pyramid level the backends accept: -1 (the
+    preset's own) or 0..4."""
+    if not -1 <= value <= 4:
+        raise UsageError(f"{backend} finest_scale {value} must be -1 (the preset's) or 0..4.")
+
+
 def working_size(height: int, width: int, max_side: int) -> tuple[int, int]:
     """(h, w) of the internal grid: the input shrunk so that its longer side is <= max_side
     (never enlarged). UsageError below 16 pixels a side, where DIS fails or even crashes."""

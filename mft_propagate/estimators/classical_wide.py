@@ -29,7 +29,7 @@ from ..device import resolve_device
 from ..errors import UsageError
 from ..lru import LRUCache
 from ..types import PairFlow
-from .classical_common import PREPARED_FRAMES, DenseFlow, lands_outside, pixel_grid, prepared, resize_to, sample_at, scaled_side, to_grey, to_pair_flow, working_size
+from .classical_common import PREPARED_FRAMES, DenseFlow, check_finest_scale, lands_outside, pixel_grid, prepared, resize_to, sample_at, scaled_side, to_grey, to_pair_flow, working_size
 from .classical_matches import Features, detect, match
 from .dense_matching.adapter import certainty_to_mft
 from .registry import EstimatorOptions
@@ -99,8 +99,7 @@ class WideConfig:
             raise UsageError(f"classical-wide theta_rho {self.theta_rho} must be a certainty between 0 and 1.")
         if self.max_side < 32 or self.cell < 8 or self.min_matches < 3 or self.features < 8:
             raise UsageError("classical-wide needs max_side >= 32, cell >= 8, min_matches >= 3 and features >= 8.")
-        if not -1 <= self.finest_scale <= 4:
-            raise UsageError(f"classical-wide finest_scale {self.finest_scale} must be -1 (the preset's) or 0..4.")
+        check_finest_scale(self.finest_scale, "classical-wide")
         if not 0.0 < self.ratio <= 1.0 or not -1.0 <= self.ncc_floor < 1.0:
             raise UsageError("classical-wide ratio must be in (0, 1] and ncc_floor in [-1, 1).")
 
