@@ -53,6 +53,12 @@ OCCLUSION_THRESHOLD = 0.5
 # where every chain is occluded: MFT takes the most certain one there, not the direct flow.
 FALLBACK = "lowest-sigma"
 
+# MFT's chaining reads a pair's edge values beyond its last pixel centres rather than zeros, which
+# fade a chain's sigma and occlusion there and hold content that leaves the frame at its edge
+# (chain.CandidateSelector). On the development scenes AJ / <δ_avg / OA go from 85.5 / 94.1 /
+# 92.3 to 86.4 / 94.2 / 93.1; on the lioness cycle the share of loops under 1 px from 67 to 72 %.
+PADDING = "border"
+
 # ClassicalEstimator.refine: each frame's result re-estimated straight from the reference.
 REFINES = True
 

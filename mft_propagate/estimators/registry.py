@@ -38,7 +38,8 @@ class EstimatorOptions:
 # `SETTINGS` (the dataclass of its settings, read from options.extra by
 # estimators.settings.parse_settings) and
 # `QUALITY: dict` (quality name -> that preset's settings; 'standard' is the backend's defaults),
-# and may define `FALLBACK` (MFT's choice where every candidate is occluded; default 'first')
+# and may define `FALLBACK` (MFT's choice where every candidate is occluded; default 'first'),
+# `PADDING` (what MFT's chaining reads of a pair beyond its border; default 'zeros', the official)
 # and `REFINES = True` when its estimator has `refine` (types.RefiningEstimator), and
 # `MFT_DELTAS` (quality name -> MFT's frame gaps for the 'mft' strategy; default the paper's),
 # and `working_side(options) -> int` where the backend estimates on a grid whose longer side is
@@ -93,6 +94,12 @@ def tracker_fallback(name: str) -> str:
     """MFT's rule for pixels whose candidates are all occluded with this backend (MFT.fallback):
     'first' as published, unless the backend's sigma is calibrated to rank chains there."""
     return str(getattr(_module(name), "FALLBACK", "first"))
+
+
+def tracker_padding(name: str) -> str:
+    """What MFT's chaining reads of this backend's pairs beyond their outermost pixel centres
+    (MFT.padding): 'zeros' as published, unless the backend declares 'border'."""
+    return str(getattr(_module(name), "PADDING", "zeros"))
 
 
 def backend_refines(name: str) -> bool:

@@ -22,6 +22,7 @@ from ..estimators.registry import (
     quality_settings,
     setting_names,
     tracker_fallback,
+    tracker_padding,
     working_side,
 )
 from ..types import Estimator
@@ -136,6 +137,7 @@ def build_tracker(spec: TrackerSpec, make_estimator: EstimatorMaker = build_esti
                 deltas=spec.deltas(name),
                 occlusion_threshold=threshold,
                 fallback=tracker_fallback(name),
+                padding=tracker_padding(name),
                 refine=spec.strategy == "mft",  # 'chain' and 'direct' stay what their names say
             )
         )

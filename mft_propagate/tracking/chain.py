@@ -16,6 +16,8 @@ FLOW, OCCLUSION, SIGMA = slice(0, 2), slice(2, 3), slice(3, 4)
 
 # What wins a pixel where every candidate is occluded (see CandidateSelector).
 FALLBACKS = ("first", "lowest-sigma")
+# What a pair reads beyond its outermost pixel centres when a chain samples it (see CandidateSelector).
+PADDINGS = ("zeros", "border")
 
 
 def as_block(result: PairFlow, out: torch.Tensor | None = None) -> torch.Tensor:
@@ -58,14 +60,21 @@ class CandidateSelector:
     Convention:
         - blocks: (4, H, W) float32 (flow x, flow y, occlusion, sigma) on `device`
         - flows in pixels, x first, pixel centres at integers; p_target = p_left + pair.flow(p_left)
-        - chaining samples the pair bilinearly at p + result.flow (grid_sample, align_corners=True,
-          zero outside the image); occlusion = max of both; sigma = sqrt(sigma_1**2 + sigma_2**2)
+        - chaining samples the pair bilinearly at p + result.flow (grid_sample, align_corners=True);
+          beyond the outermost pixel centres the pair reads zero (padding='zeros', the official
+          MFT) or its edge values (padding='border'); occlusion = max of both;
+          sigma = sqrt(sigma_1**2 + sigma_2**2)
         - selection: score = -sigma, -inf where occlusion > occlusion_threshold; the highest score
           wins, ties (all occluded included) go to the earliest candidate. With
           fallback='lowest-sigma', where every candidate is occluded the one of lowest sigma
           wins instead of the earliest (visible candidates still always beat occluded ones):
           the position of a hidden pixel then comes from its most certain chain, which is
           where the tracker picks it up again when it reappears
+        - with zero padding, a position in the last half pixel band before the border (x in
+          (W - 1, W), still inside) reads the pair's flow, occlusion and sigma faded towards 0:
+          such a chain looks more certain and more visible the closer it gets to the border and
+          moves ever less, so content leaving the frame stays "visible" at its edge. 'border'
+          reads the edge pixel's own values there, and the content leaves
         - pixels whose p + flow leaves [0, W) x [0, H) get occlusion 1 (coordinates.outside)
     grid_sample runs threads over batch entries only, so the pixels are sampled as `bands`
     batch entries of consecutive pixels (see `_bands`); this changes no value, only who computes it.
@@ -82,13 +91,17 @@ class CandidateSelector:
         occlusion_threshold: float,
         bands: int | None = None,
         fallback: str = "first",
+        padding: str = "zeros",
     ) -> None:
         if fallback not in FALLBACKS:
             raise ValueError(f"unknown fallback {fallback!r}; expected one of {FALLBACKS}")
+        if padding not in PADDINGS:
+            raise ValueError(f"unknown padding {padding!r}; expected one of {PADDINGS}")
         self.height, self.width, self.device = height, width, torch.device(device)
         self.occlusion_threshold = occlusion_threshold
         self.bands = bands
         self.fallback = fallback
+        self.padding = padding
         self.coords = pixel_grid(height, width, device)  # (2, H, W) pixel centres, x first
         self.scale = normalising_scale(height, width, device)  # pixels -> align_corners=True
         self._inf = torch.tensor(torch.inf, device=device)
@@ -168,7 +181,7 @@ class CandidateSelector:
         n = self.height * self.width
         grid = self._grid.view(2, n).t().view(bands, 1, n // bands, 2)
         sampled = F.grid_sample(
-            pair[None].expand(bands, *pair.shape), grid, mode="bilinear", padding_mode="zeros", align_corners=True
+            pair[None].expand(bands, *pair.shape), grid, mode="bilinear", padding_mode=self.padding, align_corners=True
         ).view(bands, 4, n // bands).transpose(0, 1)  # (4, bands, pixels per band), pixel order kept
         out = out.view(4, bands, n // bands)
         result = result.reshape(4, bands, n // bands)

@@ -14,7 +14,7 @@ import torch
 
 from ..errors import UsageError
 from ..types import Estimator, PairFlow
-from .chain import FALLBACKS, CandidateSelector, as_block, as_pair_flow
+from .chain import FALLBACKS, PADDINGS, CandidateSelector, as_block, as_pair_flow
 from .schedule import STRATEGIES, max_finite_delta, normalise_deltas, schedule
 
 __all__ = ["MFT", "STRATEGIES", "schedule"]
@@ -33,6 +33,9 @@ class MFT:
         RoMa / DKM 0.95).
     fallback: where every candidate of a pixel is occluded, 'first' (the official MFT) keeps the
         earliest candidate, 'lowest-sigma' the most certain one (see chain.CandidateSelector).
+    padding: what a chain reads of a pair beyond its outermost pixel centres: 'zeros' (the
+        official MFT) or 'border' (the edge pixel's values, so that content leaving the frame
+        does leave it; see chain.CandidateSelector).
     refine: when the estimator also has `refine(reference, target, result) -> PairFlow`
         (RefiningEstimator), each frame's selected result is handed to it and its estimate
         reference -> frame, started from that result, competes as one more candidate: links
@@ -47,11 +50,15 @@ class MFT:
         occlusion_threshold: float = 0.02,
         fallback: str = "first",
         refine: bool = False,
+        padding: str = "zeros",
     ) -> None:
         if fallback not in FALLBACKS:
             raise UsageError(f"MFT fallback '{fallback}' is unknown; use one of: {', '.join(FALLBACKS)}.")
+        if padding not in PADDINGS:
+            raise UsageError(f"MFT padding '{padding}' is unknown; use one of: {', '.join(PADDINGS)}.")
         self.estimator = estimator
         self.fallback = fallback
+        self.padding = padding
         self.refine = refine
         self.deltas = normalise_deltas(deltas)
         self.occlusion_threshold = float(occlusion_threshold)
@@ -102,7 +109,9 @@ class MFT:
                 pairs = self._pairs(lefts, t, image)
                 device = pairs[0].flow.device
                 if selector is None or selector.device != device:
-                    selector = CandidateSelector(height, width, device, self.occlusion_threshold, fallback=self.fallback)
+                    selector = CandidateSelector(
+                        height, width, device, self.occlusion_threshold, fallback=self.fallback, padding=self.padding
+                    )
                 block = selector.select([self._memory[left][1].to(device) for left in lefts], pairs)
                 if refiner is not None:
                     selector.refine(block, refiner((reference, reference_image), (t, image), as_pair_flow(block)))

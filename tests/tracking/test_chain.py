@@ -13,15 +13,16 @@ H, W = 23, 31
 THRESHOLD = 0.02
 
 
-def _sample(field: torch.Tensor, positions: torch.Tensor) -> torch.Tensor:
-    """Bilinear samples of a (C, H, W) field at (2, H, W) pixel positions, zero outside."""
+def _sample(field: torch.Tensor, positions: torch.Tensor, padding: str = "zeros") -> torch.Tensor:
+    """Bilinear samples of a (C, H, W) field at (2, H, W) pixel positions, zero (or the edge
+    value, padding='border') beyond the outermost pixel centres."""
     h, w = field.shape[-2:]
     scale = torch.from_numpy(np.array([2 / (w - 1), 2 / (h - 1)]).astype(np.float32)).view(1, 1, 1, 2)
     grid = positions.permute(1, 2, 0)[None] * scale - 1
-    return F.grid_sample(field[None], grid, align_corners=True)[0]
+    return F.grid_sample(field[None], grid, padding_mode=padding, align_corners=True)[0]
 
 
-def _reference(results: list[PairFlow], pairs: list[PairFlow], fallback: str = "first") -> PairFlow:
+def _reference(results: list[PairFlow], pairs: list[PairFlow], fallback: str = "first", padding: str = "zeros") -> PairFlow:
     """Each candidate chained on its own, stacked, scored, argmax-selected, then outside -> occluded.
     fallback 'lowest-sigma': where no candidate is visible, the score is -sigma over all of them."""
     H, W = results[0].flow.shape[-2:]
@@ -30,9 +31,9 @@ def _reference(results: list[PairFlow], pairs: list[PairFlow], fallback: str = "
     flows, occlusions, sigmas = [], [], []
     for left, pair in zip(results, pairs):
         q = p + left.flow
-        flows.append(q + _sample(pair.flow, q) - p)
-        occlusions.append(torch.maximum(left.occlusion, _sample(pair.occlusion, q)))
-        sigmas.append(torch.sqrt(torch.square(left.sigma) + torch.square(_sample(pair.sigma, q))))
+        flows.append(q + _sample(pair.flow, q, padding) - p)
+        occlusions.append(torch.maximum(left.occlusion, _sample(pair.occlusion, q, padding)))
+        sigmas.append(torch.sqrt(torch.square(left.sigma) + torch.square(_sample(pair.sigma, q, padding))))
     flow, occlusion, sigma = torch.stack(flows), torch.stack(occlusions), torch.stack(sigmas)
     score = -sigma
     score[occlusion > THRESHOLD] = -torch.inf
@@ -97,6 +98,29 @@ def test_lowest_sigma_fallback_equals_the_plain_arithmetic(candidates):
     assert (expected.sigma[0][changed] < official.sigma[0][changed]).all()
 
 
+def test_border_padding_reads_the_edge_values_in_the_last_half_pixel():
+    generator = torch.Generator().manual_seed(5)
+    results = [_random(generator, 4.0) for _ in range(3)]
+    pairs = [_random(generator, 3.0) for _ in range(3)]
+    expected = _reference(results, pairs, fallback="lowest-sigma", padding="border")
+    got = CandidateSelector(H, W, "cpu", THRESHOLD, fallback="lowest-sigma", padding="border").select(
+        [as_block(r) for r in results], pairs
+    )
+    assert torch.equal(got[:2], expected.flow)
+    assert torch.equal(got[2:3], expected.occlusion)
+    assert torch.equal(got[3:4], expected.sigma)
+    # A chain whose left position lies between the last pixel centre and the border reads the
+    # edge pixel's sigma there, where zero padding fades it towards 0.
+    left = PairFlow(torch.zeros(2, H, W), torch.zeros(1, H, W), torch.zeros(1, H, W))
+    left.flow[0, :, -1] = 0.75  # the last column sits at x = W - 0.25: inside, beyond the last centre
+    pair = PairFlow(torch.zeros(2, H, W), torch.zeros(1, H, W), torch.full((1, H, W), 2.0))
+    zeros = CandidateSelector(H, W, "cpu", THRESHOLD).select([as_block(left)], [pair])
+    border = CandidateSelector(H, W, "cpu", THRESHOLD, padding="border").select([as_block(left)], [pair])
+    assert torch.allclose(zeros[3, :, -1], torch.full((H,), 0.5), atol=1e-4)
+    assert torch.equal(border[3, :, -1], torch.full((H,), 2.0))
+    assert torch.equal(border[3, :, :-1], zeros[3, :, :-1])
+
+
 @pytest.mark.parametrize("fallback", ["first", "lowest-sigma"])
 def test_refine_folds_the_direct_estimate_in_by_the_selection_rule(fallback):
     generator = torch.Generator().manual_seed(21)
@@ -119,6 +143,11 @@ def test_refine_folds_the_direct_estimate_in_by_the_selection_rule(fallback):
     expected[2][outside] = 1.0
     assert torch.equal(got, expected)
     assert take.any() and (~take).any()
+
+
+def test_unknown_padding_is_refused():
+    with pytest.raises(ValueError, match="padding"):
+        CandidateSelector(H, W, "cpu", THRESHOLD, padding="reflection")
 
 
 def test_unknown_fallback_is_refused():

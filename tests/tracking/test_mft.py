@@ -205,6 +205,21 @@ def test_pixels_leaving_the_image_are_occluded():
     assert torch.equal(up[1].occlusion[0, 0], torch.ones(6)) and not up[1].occlusion[0, 1:].any()
 
 
+def test_content_panning_out_of_the_frame_leaves_it_with_border_padding():
+    # 0.3 px right per frame through gaps of 1 only: with zero padding the last column's chain
+    # reads ever fainter flow past x = W - 1 and creeps towards the border without crossing it
+    # (still "visible" after 20 frames); with border padding it moves on and leaves.
+    frames = _frames(21, 3, 8)
+    zeros = dict(MFT(_Shift(0.3, 0.0), deltas=(1,)).track(frames, reference=0))
+    border = dict(MFT(_Shift(0.3, 0.0), deltas=(1,), padding="border").track(frames, reference=0))
+    assert zeros[20].occlusion[0, :, -1].max() == 0
+    assert 7.0 < float(zeros[20].flow[0, 0, -1]) + 7 < 8.0
+    assert torch.equal(border[20].occlusion[0, :, -1], torch.ones(3))
+    assert torch.allclose(border[20].flow[0, :, -1], torch.full((3,), 6.0), atol=1e-4)
+    # the pixels that stay between the pixel centres move the same with either padding
+    assert torch.equal(border[20].flow[:, :, :1], zeros[20].flow[:, :, :1])
+
+
 def test_ties_go_to_the_first_candidate():
     # 0.5 px per pair whatever the gap, sigma 0: every candidate ties, so the direct one (first)
     # wins everywhere and frame 3 is 0.5 px away, not a chain of 1.0 or more
