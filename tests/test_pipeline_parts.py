@@ -145,11 +145,12 @@ def test_the_builder_gives_each_quality_its_deltas_and_keeps_other_strategies_as
     standard = build_tracker(TrackerSpec(options=cpu))
     assert standard.deltas == (math.inf, 1, 4, 16) and standard.refine and standard.fallback == "lowest-sigma"
     assert standard.padding == "border"
+    assert build_tracker(TrackerSpec(backend="raft", options=cpu), make_estimator=lambda name, options: None).padding == "zeros"
     assert build_tracker(TrackerSpec(quality="best", options=cpu)).deltas == STRATEGIES["mft"]
     chain = build_tracker(TrackerSpec(strategy="chain", options=cpu))
     assert chain.deltas == STRATEGIES["chain"] and not chain.refine
     wide = build_tracker(TrackerSpec(backend="classical-wide", options=cpu))
-    assert wide.deltas == STRATEGIES["mft"] and wide.fallback == "first" and wide.padding == "zeros"
+    assert wide.deltas == STRATEGIES["mft"] and wide.fallback == "first" and wide.padding == "border"
 
 
 def test_the_tracker_works_on_the_backends_working_grid():

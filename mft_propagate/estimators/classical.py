@@ -104,6 +104,8 @@ class ClassicalConfig:
         evidence = fb_error / tolerance + mismatch / photometric_tolerance.
     photometric_tolerance: mismatch of the warped target (after removing the local mean,
         relative to the local contrast) that counts as occluded on its own.
+    occlusion_median: side (internal pixels) of the median filter over the occlusion, 1 (off),
+        3 or 5 (OpenCV's median of float images takes no larger window).
     sigma_floor: sigma of a perfectly consistent flow.
     sigma_fb: weight of the smoothed forward-backward error in sigma.
     sigma_photometric: weight of the photometric error in pixels in sigma.
@@ -117,9 +119,10 @@ class ClassicalConfig:
     descent_iterations: int = -1
     finest_scale: int = 0
     fb_tolerance: float = 1.0
-    fb_relative: float = 0.05
+    fb_relative: float = 0.02
     sharpness: float = 6.0
     photometric_tolerance: float = 0.6
+    occlusion_median: int = 5
     sigma_floor: float = 0.1
     sigma_fb: float = 1.0
     sigma_photometric: float = 0.5
@@ -133,6 +136,8 @@ class ClassicalConfig:
         check_finest_scale(self.finest_scale, "classical")
         if not (self.patch_stride == -1 or 1 <= self.patch_stride < 8):  # DIS patches are 8 px wide
             raise UsageError(f"classical patch_stride {self.patch_stride} must be -1 (the preset's) or 1..7.")
+        if self.occlusion_median not in (1, 3, 5):
+            raise UsageError(f"classical occlusion_median {self.occlusion_median} must be 1 (off), 3 or 5.")
         if self.fb_tolerance <= 0 or self.photometric_tolerance <= 0 or self.window < 1:
             raise UsageError("classical fb_tolerance, photometric_tolerance and window must be positive.")
 
@@ -236,6 +241,11 @@ class ClassicalEstimator:
         # inconsistent pixel inside a consistent surface is noise, not an occlusion.
         ratio = cv2.blur(fb_error / tolerance, (5, 5)) + relative / c.photometric_tolerance
         occlusion = 1.0 / (1.0 + np.exp(-c.sharpness * (ratio - 1.0)))
+        if c.occlusion_median > 1:
+            # A pixel whose evidence disagrees with most of its neighbours is noise of the
+            # per-pixel checks (specks in motion-blurred grass, holes in a surface), not an
+            # occlusion edge, which the median keeps where it is.
+            occlusion = cv2.medianBlur(occlusion.astype(np.float32), c.occlusion_median)
         occlusion[lands_outside(forward, grid)] = 1.0
 
         box = (c.window, c.window)

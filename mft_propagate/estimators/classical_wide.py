@@ -43,6 +43,11 @@ OCCLUSION_THRESHOLD = 0.95
 # takes classical-wide's position on 1 % of the pixels (dev scenes) and loses nothing.
 CERTAIN_SIGMA = 2.0
 
+# MFT reads a pair's edge values beyond its last pixel centres, as with the classical backend
+# (see PADDING there): zero padding fades a chain's sigma there, and the ensemble's selective
+# rule, which takes this member's position where its sigma is lower, would favour such chains.
+PADDING = "border"
+
 # --quality presets (settings by name; 'standard' is WideConfig's defaults): the working grid;
 # draft also refines one pyramid level coarser (~4x cheaper DIS), as the classical backend's.
 QUALITY = {"draft": {"max_side": 640, "finest_scale": 1}, "standard": {}, "best": {"max_side": 1920}}

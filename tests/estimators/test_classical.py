@@ -178,11 +178,29 @@ def test_scale_lowers_the_working_grid_and_the_quality_presets_are_settings():
 
 
 @pytest.mark.parametrize(
-    "extra", [{"nonsense": 1}, {"preset": "slowest"}, {"max_side": "big"}, {"patch_stride": 8}, {"finest_scale": 7}]
+    "extra",
+    [{"nonsense": 1}, {"preset": "slowest"}, {"max_side": "big"}, {"patch_stride": 8}, {"finest_scale": 7}, {"occlusion_median": 4}],
 )
 def test_bad_settings_are_usage_errors(extra):
     with pytest.raises(UsageError):
         build(EstimatorOptions(device="cpu", extra=extra))
+
+
+def test_the_occlusion_is_the_median_of_the_per_pixel_evidence():
+    # content contracting towards the centre: no pixel lands outside, so the occlusion is the
+    # checks' own everywhere; the working grid is the frame itself (240 px < max_side)
+    x, y = np.meshgrid(np.arange(W, dtype=np.float32), np.arange(H, dtype=np.float32))
+    flow = np.stack([(x - W / 2) * -0.04, (y - H / 2) * -0.04], -1).astype(np.float32)
+    source, target = warp_pair(flow, seed=11)
+    plain = ClassicalEstimator(ClassicalConfig(occlusion_median=1))(source, target)
+    median = ClassicalEstimator()(source, target)
+    assert ClassicalConfig().occlusion_median == 5
+    tx, ty = landing(plain.flow.numpy().transpose(1, 2, 0))
+    assert not ((tx < 0) | (tx >= W) | (ty < 0) | (ty >= H)).any()
+    assert torch.equal(median.flow, plain.flow)
+    expected = cv2.medianBlur(plain.occlusion[0].numpy(), 5)
+    assert torch.equal(median.occlusion[0], torch.from_numpy(expected))
+    assert not torch.equal(median.occlusion, plain.occlusion)
 
 
 def test_flat_letterbox_bars_give_finite_outputs(estimator):
