@@ -44,7 +44,7 @@ def one_torch_thread():
 @pytest.fixture
 def flow_frame() -> FlowFrame:
     """24 x 40 frame 7 of 'shot.mov' tracked from frame 3: a rotation-like flow, occlusion
-    in [0, 1], sigma up to 400 px (variance 160000: beyond HALF's range)."""
+    in [0, 1], sigma up to 400 px (variance 160000: beyond HALF's range, which the files clamp)."""
     torch.manual_seed(0)
     height, width = 24, 40
     ys, xs = torch.meshgrid(torch.arange(height).float(), torch.arange(width).float(), indexing="ij")

@@ -46,7 +46,7 @@ def add_output_options(parser: argparse.ArgumentParser) -> None:
         "--compression",
         default="zip",
         choices=tuple(COMPRESSIONS),
-        help="lossless EXR compression: zip (default, read everywhere), zstd (about half the CPU time and size, read by OpenEXR 3.5+ only), zips, piz, rle, none",
+        help="lossless EXR compression: zip (default, read everywhere), zstd (at 4K a third of the CPU time and 60 %% of the size, read by OpenEXR 3.5+ only), zips, piz, rle, none",
     )
     parser.add_argument(
         "--layers",

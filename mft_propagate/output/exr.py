@@ -4,7 +4,7 @@ Single-part scanline EXR, data window = display window = the shot's size, channe
 
     flow.u, flow.v        FLOAT  reference grid, pixels, x right / y down
     occlusion.Y           HALF   reference grid, probability hidden in this frame
-    variance.Y            FLOAT  reference grid, sigma**2 in pixels**2 (HALF would overflow at 65504)
+    variance.Y            HALF   reference grid, sigma**2 in pixels**2, at most 65504 (sigma 256 px)
     stmap.R, stmap.G      FLOAT  this frame's grid, Nuke STMap (s, t) into the reference
     stmap.A               HALF   this frame's grid, 1 where a visible reference pixel shows
 
@@ -35,11 +35,13 @@ CHANNELS: dict[str, type] = {
     "flow.u": np.float32,
     "flow.v": np.float32,
     "occlusion.Y": np.float16,
-    "variance.Y": np.float32,
+    "variance.Y": np.float16,
     "stmap.R": np.float32,
     "stmap.G": np.float32,
     "stmap.A": np.float16,
 }
+# The largest finite HALF (65504): variance.Y is clamped to it.
+HALF_MAX = float(np.finfo(np.float16).max)
 # Only in an ensemble's output: 0 where tracker A supplied the position, 1 where tracker B did.
 ENSEMBLE_CHANNEL = "ensemble.source"
 # Lossless methods only: a lossy codec would change the flows themselves.
@@ -52,25 +54,28 @@ COMPRESSIONS = {
     # Faster and smaller than ZIP, but only OpenEXR 3.5 (2025) and newer read it.
     "zstd": OpenEXR.ZSTD_COMPRESSION,
 }
-# Deflate level of ZIP: a flow or STMap resampled from the tracking grid has noise-like low
-# mantissa bits that no level compresses, so level 1 costs ~22 % less CPU than OpenEXR's
-# default 4 for ~1 % more bytes; the files are plain ZIP to every reader.
-ZIP_LEVEL = 1
+# A flow or STMap resampled from the tracking grid has noise-like low mantissa bits that no
+# level compresses much better, so both codecs run at their fastest level. ZIP: deflate level 1
+# costs ~22 % less CPU than OpenEXR's default 4 for ~1 % more bytes. zstd: level 1 costs a third
+# of the CPU of OpenEXR's default 5 for ~19 % more bytes (a 4K frame: 0.66 against 1.83 CPU-s).
+# The files are plain ZIP / zstd to every reader; the level is not stored.
+LEVELS = {"zip": 1, "zstd": 1}
 
 
-def _set_zip_level(level: int) -> None:
-    """Sets the deflate level OpenEXR's writers use from now on, through the C API function
-    exr_set_default_zip_compression_level (openexr.h) of the library the OpenEXR module
-    carries; its Python API has no setting. A build without it keeps its default."""
+def _set_level(codec: str, level: int) -> None:
+    """Sets the level OpenEXR's writers use for `codec` ('zip' or 'zstd') from now on, through
+    the C API function exr_set_default_<codec>_compression_level (openexr.h) of the library the
+    OpenEXR module carries; its Python API has no setting. A build without it keeps its default."""
     try:
-        setter = ctypes.CDLL(OpenEXR.__file__).exr_set_default_zip_compression_level
+        setter = getattr(ctypes.CDLL(OpenEXR.__file__), f"exr_set_default_{codec}_compression_level")
     except (AttributeError, OSError):
         return
     setter.argtypes, setter.restype = [ctypes.c_int], None
     setter(level)
 
 
-_set_zip_level(ZIP_LEVEL)
+for _codec, _level in LEVELS.items():
+    _set_level(_codec, _level)
 
 # FrameInfo field -> (header attribute after PREFIX, its type). The first six are in every
 # file; the others are left out where FrameInfo has None (files of older versions lack them).
@@ -126,7 +131,9 @@ def _channels(frame: FlowFrame) -> dict[str, np.ndarray]:
         elif layer == "occlusion":
             planes["occlusion.Y"] = result.occlusion[0]
         else:
-            planes["variance.Y"] = result.sigma[0].square()
+            # HALF: 11 significant bits are plenty for a confidence; a sigma of 256 px or more
+            # (no position at all) is written as HALF's largest value rather than inf.
+            planes["variance.Y"] = result.sigma[0].square().clamp_max(HALF_MAX)
     channels = {name: plane(planes[name], dtype) for name, dtype in CHANNELS.items() if name in planes}
     if frame.position_source is not None and "flow.u" in planes:
         channels[ENSEMBLE_CHANNEL] = plane(frame.position_source[0], np.float16)

@@ -18,7 +18,7 @@ def test_describes_an_output_file(tmp_path: Path, flow_frame: FlowFrame, capsys)
     out = capsys.readouterr().out
     assert "40 x 24 (data window = display window)" in out
     assert "scanline, zip compression" in out
-    for line in ("flow.u         float", "occlusion.Y    half", "variance.Y     float", "stmap.A        half"):
+    for line in ("flow.u         float", "occlusion.Y    half", "variance.Y     half", "stmap.A        half"):
         assert line in out
     u = flow_frame.result.flow[0]
     assert f"{u.min().item():.6g} .. {u.max().item():.6g}" in out

@@ -20,7 +20,7 @@ CHANNEL_TYPES = {
     "flow.u": "float",
     "flow.v": "float",
     "occlusion.Y": "half",
-    "variance.Y": "float",
+    "variance.Y": "half",
     "stmap.R": "float",
     "stmap.G": "float",
     "stmap.A": "half",
@@ -72,8 +72,11 @@ def test_openexr_values_and_types(tmp_path: Path, flow_frame: FlowFrame) -> None
     assert np.array_equal(channels["flow.u"], result.flow[0].numpy())
     assert np.array_equal(channels["flow.v"], result.flow[1].numpy())
     assert np.array_equal(channels["stmap.R"], flow_frame.stmap[0].numpy())
-    assert np.allclose(channels["variance.Y"], result.sigma[0].numpy() ** 2, rtol=1e-6)
-    assert channels["variance.Y"].max() > 65504  # would be inf as HALF
+    variance = result.sigma[0].numpy() ** 2
+    huge = variance > 65504  # inf as a plain HALF
+    assert huge.any() and (~huge).any()
+    assert np.all(channels["variance.Y"][huge] == 65504)
+    assert np.allclose(channels["variance.Y"][~huge], variance[~huge], rtol=2.0**-11, atol=0)
     assert np.allclose(channels["occlusion.Y"], result.occlusion[0].numpy(), atol=5e-4)
     assert np.allclose(channels["stmap.A"], flow_frame.stmap_alpha[0].numpy(), atol=5e-4)
 
@@ -82,7 +85,9 @@ def test_round_trip(tmp_path: Path, flow_frame: FlowFrame) -> None:
     back = read_frame(write_frame(tmp_path / "f.exr", flow_frame))
     assert back.info == flow_frame.info
     assert torch.equal(back.result.flow, flow_frame.result.flow)
-    assert torch.allclose(back.result.sigma, flow_frame.result.sigma, rtol=1e-6)
+    certain = flow_frame.result.sigma.square() <= 65504  # sigma up to 256 px
+    assert torch.allclose(back.result.sigma[certain], flow_frame.result.sigma[certain], rtol=2.0**-12, atol=0)
+    assert torch.all(back.result.sigma[~certain] == torch.tensor(65504.0).sqrt())
     assert torch.allclose(back.result.occlusion, flow_frame.result.occlusion, atol=5e-4)
     assert torch.equal(back.stmap, flow_frame.stmap)
     assert torch.allclose(back.stmap_alpha, flow_frame.stmap_alpha, atol=5e-4)
@@ -137,21 +142,23 @@ def test_reading_something_else_fails_with_a_sentence(tmp_path: Path, flow_frame
         read_frame(tmp_path / "cut.exr")
 
 
-def test_the_zip_level_reaches_openexr_and_stays_lossless(tmp_path: Path) -> None:
-    # Values with noise in their low bits, like a resampled flow: the deflate level changes
-    # the bytes, never the pixels.
+@pytest.mark.parametrize("codec, compression", [("zip", OpenEXR.ZIP_COMPRESSION), ("zstd", OpenEXR.ZSTD_COMPRESSION)])
+def test_the_codec_level_reaches_openexr_and_stays_lossless(tmp_path: Path, codec: str, compression: int) -> None:
+    # Values with noise in their low bits, like a resampled flow: the level changes the bytes,
+    # never the pixels.
     ys, xs = np.mgrid[0:128, 0:192]
     noise = np.random.default_rng(0).random((128, 192)) * 1e-3
     values = (10 * np.sin(xs / 17.0) + ys / 9.0 + noise).astype(np.float32)
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    header = {"compression": compression, "type": OpenEXR.scanlineimage}
+    ours = exr.LEVELS[codec]
     sizes = {}
     try:
-        for level in (9, exr.ZIP_LEVEL):
-            exr._set_zip_level(level)
+        for level in (9, ours):
+            exr._set_level(codec, level)
             path = tmp_path / f"level{level}.exr"
             OpenEXR.File(header, {"x": values}).write(str(path))
             sizes[level] = path.stat().st_size
             assert np.array_equal(OpenEXR.File(str(path), separate_channels=True).channels()["x"].pixels, values)
     finally:
-        exr._set_zip_level(exr.ZIP_LEVEL)
-    assert sizes[exr.ZIP_LEVEL] != sizes[9]
+        exr._set_level(codec, ours)
+    assert sizes[ours] > sizes[9]
