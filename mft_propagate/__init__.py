@@ -3,7 +3,7 @@
 Public API: `PairFlow` (the result of every estimator and of the tracker per frame) and
 `MFT` (the tracker).
 """
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 from .types import PairFlow  # noqa: E402
 

@@ -109,6 +109,7 @@ def run_references(
     cache_dir: Path | None = None,
     budget: int = DEFAULT_SHARED_BYTES,
     source: FrameSource | None = None,
+    owned_cache: bool = False,
 ) -> KeyframeSummary:
     """Track the shot from each of `references` (source frame numbers, increasing, each once)
     into reference_folder(config.out_dir, r); config.reference is ignored.
@@ -118,7 +119,8 @@ def run_references(
     resumed run); None shares them in memory (SharedPairs, up to `budget` bytes).
     progress(done, total) counts the frames of all runs together. source: frames already
     open (e.g. an IMAGE batch in a node graph) to track instead of opening config.source,
-    which then only names them in the headers (as run_track's `frames`).
+    which then only names them in the headers (as run_track's `frames`). owned_cache:
+    cache_dir is the output folder's own (run_cached's `owned`).
     """
     start = time.perf_counter()
     parse_references(",".join(map(str, references)))  # the same sentences as on the command line
@@ -143,7 +145,7 @@ def run_references(
         done_before = k * len(numbers)
         step = None if progress is None else (lambda done, _total, base=done_before: progress(base + done, total))
         if cache_dir is not None:
-            summary, run_counts = run_cached(run_config, Path(cache_dir), progress=step, frames=frames)
+            summary, run_counts = run_cached(run_config, Path(cache_dir), progress=step, frames=frames, owned=owned_cache)
             counts.add(run_counts)
         else:
             summary = run_track(run_config, step, estimators=estimators, frames=frames)

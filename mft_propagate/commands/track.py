@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         if config.resume or args.cache is not None:
             from ..pipeline.pairs import default_cache, run_cached
 
-            summary, counts = run_cached(config, args.cache or default_cache(config.out_dir), progress=progress)
+            summary, counts = run_cached(config, args.cache or default_cache(config.out_dir), progress=progress, owned=args.cache is None)
         else:
             summary = run_track(config, progress=progress)
     if counts is not None and counts.warning():
@@ -174,7 +174,7 @@ def _run_references(config, args: argparse.Namespace) -> int:
 
     cache = args.cache or (default_cache(config.out_dir) if config.resume else None)
     with FrameProgress("tracking") as progress:
-        summary = run_references(config, args.ref, progress=progress, cache_dir=cache)
+        summary = run_references(config, args.ref, progress=progress, cache_dir=cache, owned_cache=args.cache is None)
     if summary.counts.warning():
         print(f"mft-propagate: warning: {summary.counts.warning()}", file=sys.stderr)
     written = sum(run.frames_written for run in summary.runs)

@@ -68,8 +68,10 @@ class FrameInfo:
     content_digest: str | None = None
 
     def run_settings(self) -> dict[str, Any]:
-        """The fields that every file of one run shares (all but frame, version and content_digest)."""
-        per_file = {"frame", "version", "content_digest"}
+        """The fields that every file of one run shares (all but frame and content_digest), the
+        version of mft-propagate that wrote them among them: another version's results are not
+        this one's (its estimators or its file layout may differ)."""
+        per_file = {"frame", "content_digest"}
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in per_file}
 
 

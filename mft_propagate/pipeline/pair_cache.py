@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,6 +49,16 @@ class Lookup:
     problem: str | None = None
 
 
+def _stored_settings(manifest: Path) -> dict | None:
+    """The settings a manifest records, None when it is unreadable or of another format."""
+    try:
+        stored = json.loads(manifest.read_text())
+        settings = stored["settings"] if stored.get("format") == FORMAT else None
+    except (OSError, ValueError, KeyError, AttributeError, TypeError):
+        return None
+    return settings if isinstance(settings, dict) else None
+
+
 def _record_type(height: int, width: int) -> np.dtype:
     return np.dtype([("pair", "<f4", (4, height, width)), ("frames", "u1", (2 * DIGEST_BYTES,))])
 
@@ -63,15 +74,23 @@ class PairCache:
         self.fingerprint = fingerprint
 
     @classmethod
-    def open(cls, folder: str | os.PathLike, fingerprint: dict, create: bool) -> "PairCache":
+    def open(cls, folder: str | os.PathLike, fingerprint: dict, create: bool, replace: bool = False) -> "PairCache":
         """The cache in `folder` for these settings.
 
         create: make the folder and its manifest when absent (the pairs stage and resumed
         runs); otherwise a missing cache is a UsageError (the chain stage). A manifest written
-        for other settings is always a UsageError naming the first setting that differs.
+        for other settings (or not by this version) is a UsageError naming the first setting
+        that differs, unless `replace`: then the folder is emptied and made again for these
+        settings (the cache an --overwrite run keeps inside its own output folder).
         """
         folder = Path(folder)
         manifest = folder / MANIFEST
+        expected = json.loads(json.dumps(fingerprint))  # the JSON view of the settings, as stored
+        if replace and manifest.is_file() and _stored_settings(manifest) != expected:
+            try:
+                shutil.rmtree(folder)
+            except OSError as exc:
+                raise UsageError(f"cannot remove the pair cache {folder} of other settings ({exc.strerror or exc}); delete it by hand.") from None
         if not manifest.is_file():
             if not create:
                 raise UsageError(f"the pair cache {folder} does not exist; run `mft-propagate pairs ... --cache {folder}` first.")
@@ -81,14 +100,9 @@ class PairCache:
                 raise UsageError(f"cannot create the pair cache {folder} ({exc.strerror or exc}); choose another --cache.") from None
             text = json.dumps({"format": FORMAT, "settings": fingerprint}, indent=2, sort_keys=True)
             atomic_write(manifest, lambda temporary: temporary.write_text(text))
-        try:
-            stored = json.loads(manifest.read_text())
-            settings = stored["settings"] if stored.get("format") == FORMAT else None
-        except (OSError, ValueError, KeyError, AttributeError):
-            settings = None
-        if not isinstance(settings, dict):
+        settings = _stored_settings(manifest)
+        if settings is None:
             raise UsageError(f"{manifest} is not a pair-cache manifest of this version; delete the folder {folder} or choose another --cache.")
-        expected = json.loads(json.dumps(fingerprint))  # the JSON view of the settings, as stored
         if settings != expected:
             key = next(k for k in sorted(set(settings) | set(expected)) if settings.get(k) != expected.get(k))
             raise UsageError(

@@ -13,6 +13,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .. import __version__
 from ..errors import UsageError
 from ..estimators.registry import EstimatorOptions, build_estimator, effective_settings
 from ..frames import FrameSource, open_source
@@ -69,6 +70,8 @@ def fingerprint(config: TrackConfig, source: FrameSource) -> dict:
     """
     spec = config.tracker_spec()
     return {
+        # another version may estimate differently: its pairs are not this one's
+        "version": __version__,
         "source": str(Path(source.path).resolve()),
         "frame_count": len(source),
         "first_frame": int(source.frame_numbers[0]),
@@ -81,10 +84,10 @@ def fingerprint(config: TrackConfig, source: FrameSource) -> dict:
     }
 
 
-def open_cache(config: TrackConfig, folder: Path, create: bool) -> PairCache:
+def open_cache(config: TrackConfig, folder: Path, create: bool, replace: bool = False) -> PairCache:
     """The pair cache in `folder` for this run's settings (see PairCache.open)."""
     whole = open_source(config.source, start_number=config.start_number)
-    return PairCache.open(folder, fingerprint(config, whole), create=create)
+    return PairCache.open(folder, fingerprint(config, whole), create=create, replace=replace)
 
 
 class CachedEstimator:
@@ -170,6 +173,7 @@ def run_cached(
     cache_dir: Path,
     progress: Callable[[int, int], None] | None = None,
     frames: ScaledFrames | None = None,
+    owned: bool = False,
 ) -> tuple[TrackSummary, PairCounts]:
     """The single-process run over a pair cache (the main command's --resume / --cache): pairs
     found in cache_dir are reused, the others estimated and stored as they are computed, so a
@@ -178,7 +182,8 @@ def run_cached(
     output folder are kept as they are when made with the same settings from the same frames.
     The cache is created only once the run's settings and weights have been checked. frames:
     as run_track's (the cache's fingerprint still reads config.source, which must name the
-    shot on disk)."""
+    shot on disk). owned: cache_dir is the output folder's own (default_cache), so with
+    config.overwrite a cache of other settings there is replaced instead of refused."""
     counts = PairCounts()
     cache: PairCache | None = None
 
@@ -186,7 +191,7 @@ def run_cached(
         nonlocal cache
         inner = build_estimator(name, options)
         if cache is None:
-            cache = open_cache(config, cache_dir, create=True)
+            cache = open_cache(config, cache_dir, create=True, replace=owned and config.overwrite)
             for backend in member_backends(config):
                 remove_stale_temporaries(cache.folder / backend)
         return CachedEstimator(cache, name, frames, inner, counts)

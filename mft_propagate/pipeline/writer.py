@@ -72,15 +72,16 @@ class FrameWriter:
 
     def _finished(self, path: Path, info: FrameInfo) -> bool:
         """Whether the file at `path` is complete, of the source's size and written with
-        `info`'s settings from the same frames (by an earlier, interrupted run of this job), so
-        it need not be written again; its header tells, its pixels need not be read."""
+        `info`'s settings (this version's among them) from the same frames (by an earlier,
+        interrupted run of this job), so it need not be written again; its header tells, its
+        pixels need not be read."""
         if not path.is_file():
             return False
         try:
             found, size = read_header(path)
         except UsageError:
             return False
-        return size == (self.source.height, self.source.width) and replace(found, version=info.version) == info
+        return size == (self.source.height, self.source.width) and found == info
 
     def submit(self, index: int, result: PairFlow) -> None:
         """Queues one frame (in tracking order), first waiting while `limit` frames are in flight."""

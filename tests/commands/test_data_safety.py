@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+from dataclasses import replace
 import subprocess
 import sys
 import time
@@ -24,7 +25,8 @@ from mft_propagate.estimators.registry import setting_names
 from mft_propagate.evaluation.scenes import SceneConfig, generate_scene
 from mft_propagate.pipeline.pair_cache import PairCache
 from mft_propagate.frames import open_source
-from mft_propagate.output.exr import read_frame, read_header
+from mft_propagate import __version__
+from mft_propagate.output.exr import read_frame, read_header, write_frame
 from mft_propagate.output.lock import LOCK_NAME, FolderLock
 
 N_FRAMES, HEIGHT, WIDTH = 8, 48, 64
@@ -193,6 +195,46 @@ def test_resume_with_overwrite_recomputes_frames_of_other_settings(clip: Path, t
     code, printed, _ = _run_out([clip, "--out", out, "--resume", "--overwrite", "--strategy", "direct"], capsys)
     assert code == 0 and _pairs_line(printed)[2:] == (N_FRAMES, 0)
     assert {read_header(p)[0].strategy for p in out.glob("*.exr")} == {"direct"}
+
+
+def test_resume_refuses_frames_and_pairs_of_another_version(clip: Path, tmp_path: Path, capsys) -> None:
+    # Another version may estimate or lay out its files differently: its work is not this one's.
+    out = tmp_path / "flows"
+    assert _run([clip, "--out", out, "--resume"], capsys)[0] == 0
+    old = read_frame(out / "shot.0003.exr")
+    write_frame(out / "shot.0003.exr", replace(old, info=replace(old.info, version="0.0.1")))
+    written = {p: p.stat().st_mtime_ns for p in out.glob("*.exr")}
+    code, err = _run([clip, "--out", out, "--resume"], capsys)
+    assert code == 2
+    _assert_one_sentence(err, f"version '0.0.1', this run '{__version__}'", "--overwrite")
+    assert {p: p.stat().st_mtime_ns for p in out.glob("*.exr")} == written
+
+    (out / "shot.0003.exr").unlink()
+    manifest = out / ".mft-pairs" / "manifest.json"
+    stored = json.loads(manifest.read_text())
+    assert stored["settings"]["version"] == __version__
+    stored["settings"]["version"] = "0.0.1"
+    manifest.write_text(json.dumps(stored))
+    code, err = _run([clip, "--out", out, "--resume"], capsys)
+    assert code == 2
+    _assert_one_sentence(err, f"version '0.0.1', this run '{__version__}'")
+
+
+def test_overwrite_replaces_the_output_folders_own_pair_cache_but_never_a_given_one(clip: Path, tmp_path: Path, capsys) -> None:
+    out, given = tmp_path / "flows", tmp_path / "shared-pairs"
+    assert _run([clip, "--out", out, "--resume"], capsys)[0] == 0
+    code, printed, _ = _run_out([clip, "--out", out, "--resume", "--overwrite", "--scale", "0.5"], capsys)
+    computed, reused, written, kept = _pairs_line(printed)
+    assert code == 0 and (reused, written, kept) == (0, N_FRAMES, 0) and computed > 0
+    assert json.loads((out / ".mft-pairs" / "manifest.json").read_text())["settings"]["scale"] == 0.5
+    assert {read_header(p)[0].scale for p in out.glob("*.exr")} == {0.5}
+
+    assert _run([clip, "--out", tmp_path / "a", "--cache", given], capsys)[0] == 0
+    pairs = sorted(given.rglob("*.npy"))
+    code, err = _run([clip, "--out", tmp_path / "a", "--cache", given, "--overwrite", "--scale", "0.5"], capsys)
+    assert code == 2
+    _assert_one_sentence(err, "was made with other settings (scale 1.0, this run 0.5)")
+    assert pairs and sorted(given.rglob("*.npy")) == pairs
 
 
 # 4. Bad values in the pair cache are recomputed, and said so.
