@@ -140,15 +140,55 @@ def test_ensemble_rows_a_and_b_reproduce_their_members():
     from mft_propagate.evaluation.runner import ensemble_rows
 
     videos = list(scene_videos([SceneConfig(height=40, width=40, n_frames=6, seed=2)]))
-    single = {r.base: r.mean for r in run_rows(mft_rows(["classical", "classical-wide"], ["mft"]), videos)}
+    alone = {r.base: r.mean for r in run_rows(mft_rows(["classical"], ["mft"]), videos)}
     rows = ensemble_rows(["classical+classical-wide"], ["a", "b", "selective"])
     assert [row.label for row in rows] == ["classical+classical-wide/a", "classical+classical-wide/b", "classical+classical-wide/selective"]
-    combined = {r.strategy: r.mean for r in run_rows(rows, videos)}
+    # In one call with the plain members, whose runs the ensemble rows then replay.
+    results = run_rows(mft_rows(["classical", "classical-wide"], ["mft"]) + rows, videos)
+    single = {r.base: r.mean for r in results[:2]}
+    combined = {r.strategy: r.mean for r in results[2:]}
     # assert_equal: NaN (no predicted-visible point at all) equals NaN here.
+    np.testing.assert_equal(single["classical"], alone["classical"])
     np.testing.assert_equal(combined["a"], single["classical"])
     np.testing.assert_equal(combined["b"], single["classical-wide"])
     # 'selective' keeps A's occlusion, so its occlusion accuracy is A's.
     assert combined["selective"]["occlusion_accuracy"] == single["classical"]["occlusion_accuracy"]
+
+
+@pytest.mark.parametrize("kind", ["scene", "davis"])
+def test_rows_running_the_same_mft_share_one_run_per_video_and_reference(kind, scene, tmp_path, monkeypatch):
+    from mft_propagate.evaluation.runner import ensemble_rows
+    from mft_propagate.tracking.mft import MFT
+
+    runs = []
+    original = MFT.track
+
+    def counted(self, frames, reference):
+        runs.append((self.estimator.__class__.__name__, reference))
+        return original(self, frames, reference)
+
+    monkeypatch.setattr(MFT, "track", counted)
+    rows = mft_rows(["classical"], ["mft", "chain"]) + ensemble_rows(["classical+classical-wide"], ["a", "b", "selective", "position-b"])
+    if kind == "scene":
+        videos, references = [("tiny", scene)], [scene.reference]
+    else:  # 'strided': one run per query frame, from it as the reference
+        path = tmp_path / "tapvid_davis.pkl"
+        _pickle_from_scene(scene, path)
+        video = next(davis_videos(path, "strided", tracking_size=scene.layer.shape))
+        videos, references = list(davis_pairs([video])), sorted(set(video.query_frames.tolist()))
+    shared = run_rows(rows, videos, query_mode="strided")
+    # Per reference: classical/mft once (also the ensembles' A), classical/chain once, the
+    # ensembles' B once; not 2 + 4 x 2 runs.
+    assert sorted(runs) == sorted(
+
+        (name, r) for r in references for name in ("ClassicalEstimator", "ClassicalEstimator", "WideEstimator")
+    )
+    # The shared runs score what separate runs do.
+    runs.clear()
+    for row, result in zip(rows, shared):
+        (alone,) = run_rows([row], videos, query_mode="strided")
+        np.testing.assert_equal(alone.mean, result.mean)
+    assert len(runs) == len(references) * (2 + 4 * 2)
 
 
 def test_unknown_ensemble_strategy_is_a_usage_error():
