@@ -89,10 +89,10 @@ def measure(
 
 def _child(argv: list[str]) -> None:
     from .errors import UsageError as _UsageError
-    from .memory import reuse_large_buffers
+    from .memory import return_large_buffers
     from .pipeline import TrackConfig, run_track
 
-    reuse_large_buffers()  # as the command line does
+    return_large_buffers()  # as the command line does
 
     from .output.exr import layer_names
 

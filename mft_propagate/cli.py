@@ -14,7 +14,7 @@ from typing import Iterator
 from . import __version__
 from .commands import bench, evaluate, farm, info, points, track, warp, weights
 from .errors import UsageError
-from .memory import reuse_large_buffers
+from .memory import return_large_buffers
 
 # The commands, in the order `--help` lists them. Each module defines `register(subparsers)`,
 # adding its subcommand(s) with `set_defaults(run=callable(args) -> int)`, and imports its
@@ -86,7 +86,7 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    reuse_large_buffers()  # the command line's process is ours (memory.py)
+    return_large_buffers()  # the command line's process is ours: keep long 4K runs flat (memory.py)
     parser, commands = _build()
     with _sigterm_as_interrupt():
         try:

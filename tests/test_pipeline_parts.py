@@ -196,24 +196,3 @@ def test_a_shot_tracked_on_a_smaller_grid_is_written_at_the_source_size(tmp_path
     ys, xs = torch.meshgrid(torch.arange(96.0), torch.arange(128.0), indexing="ij")
     shown = (slice(30, 90), slice(30, 120))
     assert (back[0] - (xs - 9.0))[shown].abs().median() < 0.2 and (back[1] - (ys - 6.0))[shown].abs().median() < 0.2
-
-
-def test_the_writer_gives_freed_memory_back_after_every_frame_it_writes(tmp_path, monkeypatch):
-    # A frame's full-size planes are freed once it is written; their pages go back then, so a
-    # long shot's memory stays flat (memory.py).
-    import cv2
-
-    from mft_propagate.pipeline import TrackConfig, run_track
-    from mft_propagate.pipeline import writer
-
-    releases = []
-    monkeypatch.setattr(writer, "release_freed_memory", lambda: releases.append(1) or True)
-    rng = np.random.default_rng(6)
-    texture = cv2.GaussianBlur(rng.integers(0, 255, (60, 80, 3), dtype=np.uint8), (0, 0), 1.5)
-    plates = tmp_path / "plates"
-    plates.mkdir()
-    for k in range(3):
-        cv2.imwrite(str(plates / f"pan.{k:04d}.png"), texture[k : 48 + k, 2 * k : 64 + 2 * k][..., ::-1])
-    config = TrackConfig(source=plates / "pan.%04d.png", reference=0, out_dir=tmp_path / "flows", device="cpu")
-    run_track(config)
-    assert len(releases) == 3

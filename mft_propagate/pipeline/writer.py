@@ -11,7 +11,6 @@ from typing import Callable, Iterator
 
 from ..errors import UsageError
 from ..frames import FrameSource
-from ..memory import release_freed_memory
 from ..output.exr import frame_path, read_header, write_frame
 from ..output.frame import FlowFrame, FrameInfo
 from ..types import PairFlow
@@ -61,8 +60,8 @@ class FrameWriter:
         path = frame_path(self.out_dir, self.source.name, info.frame)
         kept = self.resume and self._finished(path, info)
         if not kept:
-            write_frame(path, FlowFrame.from_result(result, info, (self.source.height, self.source.width)), compression=self.compression)
-            release_freed_memory()  # the frame's full-size planes, now free (memory.py)
+            frame = FlowFrame.from_result(result, info, (self.source.height, self.source.width))
+            write_frame(path, frame, compression=self.compression)
         occluded = float((result.occlusion > self.info.occlusion_threshold).float().mean())
         with self._lock:
             self.seconds += time.perf_counter() - start
