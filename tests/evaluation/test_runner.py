@@ -180,7 +180,6 @@ def test_rows_running_the_same_mft_share_one_run_per_video_and_reference(kind, s
     # Per reference: classical/mft once (also the ensembles' A), classical/chain once, the
     # ensembles' B once; not 2 + 4 x 2 runs.
     assert sorted(runs) == sorted(
-
         (name, r) for r in references for name in ("ClassicalEstimator", "ClassicalEstimator", "WideEstimator")
     )
     # The shared runs score what separate runs do.
