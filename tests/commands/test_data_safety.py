@@ -7,10 +7,10 @@ from __future__ import annotations
 import json
 import os
 import signal
-from dataclasses import replace
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import av
@@ -20,12 +20,12 @@ import pytest
 import torch
 from test_track import _assert_one_sentence, _run, _write_video
 
+from mft_propagate import __version__
 from mft_propagate.estimators.classical import ClassicalConfig
 from mft_propagate.estimators.registry import setting_names
 from mft_propagate.evaluation.scenes import SceneConfig, generate_scene
 from mft_propagate.pipeline.pair_cache import PairCache
 from mft_propagate.frames import open_source
-from mft_propagate import __version__
 from mft_propagate.output.exr import read_frame, read_header, write_frame
 from mft_propagate.output.lock import LOCK_NAME, FolderLock
 
