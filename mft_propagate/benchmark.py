@@ -1,9 +1,9 @@
 """End-to-end speed and memory of the main job (`mft-propagate bench`).
 
 Every measured run is a fresh child process running the real pipeline on a real video file,
-so peak resident memory is that run's own and nothing is warm from an earlier run. Shots are
-generated (moving textured layers, see evaluation/scenes.py) and encoded as H.264 through
-PyAV, or any clip the user names.
+so peak resident memory is that run's own (own_peak_rss_mib) and nothing is warm from an
+earlier run. Shots are generated (moving textured layers, see evaluation/scenes.py) and
+encoded as H.264 through PyAV, or any clip the user names.
 """
 from __future__ import annotations
 
@@ -66,6 +66,22 @@ def write_generated_shot(path: Path, height: int, width: int, n_frames: int, see
     return path
 
 
+def own_peak_rss_mib() -> float:
+    """This process's highest resident memory so far, in MiB: on Linux its address space's
+    high-water mark (VmHWM), which starts afresh at exec. Not getrusage's ru_maxrss there: Linux
+    carries it across fork and exec, so a run started by a larger process (`bench` after
+    rendering a 1080p shot, a script that measured something in-process first) would report
+    that process's peak. Elsewhere ru_maxrss (bytes on macOS, KiB on the others)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2**20 if sys.platform == "darwin" else peak / 1024
+
+
 def measure(
     source: Path,
     out_dir: Path,
@@ -117,7 +133,6 @@ def _child(argv: list[str]) -> None:
         print(exc, file=sys.stderr)
         sys.exit(2)
     usage = resource.getrusage(resource.RUSAGE_SELF)
-    peak = usage.ru_maxrss / 1024  # Linux reports KiB
     written = sum(p.stat().st_size for p in Path(out_dir).glob("*.exr"))
     figures = RunFigures(
         backend=backend,
@@ -128,7 +143,7 @@ def _child(argv: list[str]) -> None:
         seconds=summary.elapsed,
         frames_per_second=summary.frames_written / summary.elapsed,
         stages=summary.stage_seconds,
-        peak_rss_mib=peak,
+        peak_rss_mib=own_peak_rss_mib(),
         compression=compression,
         layers=layers,
         cpu_seconds=usage.ru_utime + usage.ru_stime,

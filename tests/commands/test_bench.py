@@ -5,8 +5,10 @@ import json
 from pathlib import Path
 
 import av
+import numpy as np
+import pytest
 
-from mft_propagate.benchmark import run_benchmark, write_generated_shot
+from mft_propagate.benchmark import own_peak_rss_mib, run_benchmark, write_generated_shot
 from mft_propagate.cli import main
 
 
@@ -29,6 +31,18 @@ def test_benchmark_reports_speed_stages_and_memory_per_length() -> None:
     assert [r["frames"] for r in figures["memory"]] == [8, 16]
     text = "\n".join(lines)
     assert "overlap on / off" in text and "peak memory against shot length" in text
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="Linux's VmHWM")
+def test_a_run_reports_its_own_peak_memory_not_that_of_the_process_that_started_it() -> None:
+    # getrusage's ru_maxrss survives fork and exec: a 64x48 run started by a process 800 MB
+    # larger would report that process's peak as its own.
+    ballast = np.ones(100_000_000)  # 800 MB, every page touched
+    parent = own_peak_rss_mib()
+    figures = run_benchmark(["classical"], (48, 64), 4, [], (48, 64), compare_overlap=False, report=lambda _: None)
+    del ballast
+    (run,) = figures["speed"]
+    assert 50 < run["peak_rss_mib"] < parent - 400
 
 
 def test_bench_command_writes_json(tmp_path: Path, capsys) -> None:
