@@ -29,6 +29,7 @@ from ..integrity import incompleteness
 from ..types import PairFlow
 from .atomic import atomic_write
 from .frame import LAYERS, FlowFrame, FrameInfo, layer_names
+from .resample import row_bands
 
 PREFIX = "mftPropagate/"
 CHANNELS: dict[str, type] = {
@@ -135,11 +136,20 @@ def _channels(frame: FlowFrame) -> dict[str, np.ndarray]:
         else:
             # HALF: 11 significant bits are plenty for a confidence; a sigma of 256 px or more
             # (no position at all) is written as HALF's largest value rather than inf.
-            planes["variance.Y"] = result.sigma[0].square().clamp_max(HALF_MAX)
+            planes["variance.Y"] = _variance(result.sigma[0])
     channels = {name: plane(planes[name], dtype) for name, dtype in CHANNELS.items() if name in planes}
     if frame.position_source is not None and "flow.u" in planes:
         channels[ENSEMBLE_CHANNEL] = plane(frame.position_source[0], np.float16)
     return channels
+
+
+def _variance(sigma: torch.Tensor) -> torch.Tensor:
+    """sigma (H, W) float32 pixels -> its square as HALF, clamped at HALF_MAX, made band by band
+    (resample.row_bands): no full-size float temporary."""
+    variance = torch.empty(sigma.shape, dtype=torch.float16, device=sigma.device)
+    for band in row_bands(*sigma.shape):
+        variance[band] = sigma[band].square().clamp_max_(HALF_MAX)
+    return variance
 
 
 def write_frame(path: str | os.PathLike, frame: FlowFrame, compression: str = "zip") -> Path:

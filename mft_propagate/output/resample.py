@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import cv2
 import numpy as np
@@ -10,6 +11,19 @@ import torch.nn.functional as F
 
 from ..coordinates import outside
 from ..types import PairFlow
+
+
+# Passes over a full-size plane that need temporaries (positions, masks) go band by band, each
+# band's temporaries about this many bytes: they then stay in cache and in the heap, where a
+# full-size temporary is a fresh mapping (memory.py) whose page faults cost more than the
+# arithmetic (at 4K, 33 MB a float plane).
+BAND_BYTES = 1 << 18
+
+
+def row_bands(height: int, width: int) -> Iterator[slice]:
+    """Consecutive row slices covering rows 0..height - 1, each about BAND_BYTES of float32."""
+    rows = max(1, BAND_BYTES // (4 * width))
+    return (slice(y, min(y + rows, height)) for y in range(0, height, rows))
 
 
 def upsample(planes: torch.Tensor, height: int, width: int) -> torch.Tensor:
@@ -45,9 +59,10 @@ def to_source_resolution(result: PairFlow, height: int, width: int) -> PairFlow:
     scale = torch.tensor([1 / sx, 1 / sy, 1.0, 1 / math.sqrt(sx * sy)], dtype=result.flow.dtype, device=result.flow.device)
     up = upsample(torch.cat([result.flow, result.occlusion, result.sigma]) * scale[:, None, None], height, width)
     flow, occlusion, sigma = up[:2], up[2:3].clamp_(0.0, 1.0), up[3:4]
-    x = torch.arange(width, dtype=flow.dtype).view(1, width) + flow[0]
-    y = torch.arange(height, dtype=flow.dtype).view(height, 1) + flow[1]
-    occlusion[0].masked_fill_(outside(x, y, width, height), 1.0)
+    xs = torch.arange(width, dtype=flow.dtype).view(1, width)
+    ys = torch.arange(height, dtype=flow.dtype).view(height, 1)
+    for band in row_bands(height, width):
+        occlusion[0, band].masked_fill_(outside(xs + flow[0, band], ys[band] + flow[1, band], width, height), 1.0)
     return PairFlow(flow, occlusion, sigma)
 
 

@@ -10,7 +10,7 @@ import torch
 
 from ..coordinates import pixel_grid
 from ..splat import closing, fill_holes, splat, visibility
-from .resample import upsample
+from .resample import row_bands, upsample
 
 # A reference pixel stretched by more than 3x per axis (area 9) no longer covers the frame:
 # its footprint is capped there so such areas show as partly uncovered; one compressed more
@@ -151,10 +151,14 @@ def compute_stmap(
     offsets = torch.cat([((coords[0] - xs) / w)[None], ((coords[1] - ys) / -h)[None], alpha])
     up = upsample(offsets, height, width)
     big_x, big_y = _axes(height, width, up.device)
-    s, t = up[0].add_((big_x + 0.5) / width), up[1].add_(1.0 - (big_y + 0.5) / height)
-    # _held_inside's test, x in (-1, W) and y in (-1, H), read in (s, t).
-    inside = (s > -0.5 / width) & (s < 1.0 + 0.5 / width) & (t > -0.5 / height) & (t < 1.0 + 0.5 / height)
-    return up[:2], up[2:3].mul_(inside)
+    up[0].add_((big_x + 0.5) / width)
+    up[1].add_(1.0 - (big_y + 0.5) / height)
+    for band in row_bands(height, width):
+        s, t = up[0, band], up[1, band]
+        # _held_inside's test, x in (-1, W) and y in (-1, H), read in (s, t).
+        inside = (s > -0.5 / width) & (s < 1.0 + 0.5 / width) & (t > -0.5 / height) & (t < 1.0 + 0.5 / height)
+        up[2, band].mul_(inside)
+    return up[:2], up[2:3]
 
 
 def _axes(height: int, width: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
