@@ -14,9 +14,9 @@ from ..types import PairFlow
 
 
 # Passes over a full-size plane that need temporaries (positions, masks) go band by band, each
-# band's temporaries about this many bytes: they then stay in cache and in the heap, where a
-# full-size temporary is a fresh mapping (memory.py) whose page faults cost more than the
-# arithmetic (at 4K, 33 MB a float plane).
+# band's temporaries about this many bytes, reused from the heap: a full-size temporary is a
+# fresh mapping of its own (memory.py), 33 MB a float plane at 4K, and the writers' peak
+# memory counts them (a 4K pan with zstd: 1606-1654 MiB against 1769-1848 in one pass).
 BAND_BYTES = 1 << 18
 
 
